@@ -1,1 +1,18 @@
+#![allow(unexpected_cfgs)]
+//! Types every process of the system shares: actions, observations, configuration,
+//! the policy file format, seeded random streams, the wire messages and the transport.
+//!
+//! The model these types implement is `../shared/reference/model.md` (lattice rules,
+//! observations, execution, reward, learning); `docs/MODEL.md` in this repository records
+//! every choice we made where the model left one open.
 
+pub mod action;
+pub mod config;
+pub mod observation;
+pub mod policy_file;
+pub mod rng;
+#[cfg(not(no_transport))] // lets the other crates build while the transport is written
+pub mod transport;
+
+pub use action::{Action, Dir};
+pub use observation::ObservationModel;

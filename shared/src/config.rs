@@ -1,0 +1,340 @@
+//! A run's configuration: everything needed to rerun it, saved as `run.toml`.
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+use crate::ObservationModel;
+
+/// The learning algorithm (or fixed policy) a run uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Algorithm {
+    /// GAPS with a lookup table (model.md section 6).
+    Gaps,
+    /// Incremental GAPS: from 2 modules up to the target, stage by stage.
+    Igaps,
+    /// Log-linear GAPS over a feature set.
+    Llgaps,
+    /// The hand-coded eastward locomotion policy (no learning).
+    Handcoded,
+}
+
+impl Algorithm {
+    pub const fn name(self) -> &'static str {
+        match self {
+            Algorithm::Gaps => "gaps",
+            Algorithm::Igaps => "igaps",
+            Algorithm::Llgaps => "llgaps",
+            Algorithm::Handcoded => "handcoded",
+        }
+    }
+}
+
+/// How modules share experience.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Learning {
+    /// All modules' counters are summed and every module applies the same update.
+    Pooled,
+    /// Each module updates its own parameters from its own counters.
+    Independent,
+}
+
+/// Synchronous rounds or asynchronous clocks (model.md section 4).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Execution {
+    Sync,
+    Async,
+}
+
+/// The robot an episode starts from.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    /// A compact rectangle of this many modules (see `world::Lattice::rectangle`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub modules: Option<u32>,
+    /// The initial lattice in the text format (`#` module, `X` obstacle, `.` empty).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lattice: Option<String>,
+    /// Where the lattice text came from, for the record.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lattice_file: Option<String>,
+}
+
+/// The temperature beta over episodes: linear from `start` to `end` over the run
+/// (constant when they are equal).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BetaSchedule {
+    pub start: f64,
+    pub end: f64,
+}
+
+impl BetaSchedule {
+    pub const fn constant(beta: f64) -> Self {
+        BetaSchedule {
+            start: beta,
+            end: beta,
+        }
+    }
+
+    /// Beta in episode `e` (0-based) of `episodes`.
+    pub fn at(&self, e: u32, episodes: u32) -> f64 {
+        if episodes <= 1 || self.start == self.end {
+            return self.start;
+        }
+        let f = f64::from(e.min(episodes - 1)) / f64::from(episodes - 1);
+        self.start + (self.end - self.start) * f
+    }
+}
+
+/// Incremental learning's stage schedule.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IgapsSchedule {
+    /// Module counts of the stages, ending with the target size.
+    pub sizes: Vec<u32>,
+    /// A stage ends after this many episodes at most ...
+    pub max_stage_episodes: u32,
+    /// ... or earlier, once it has run `min_stage_episodes` and its smoothed reward has not
+    /// improved by more than `plateau_tolerance` (relative) over the last `plateau_window`.
+    pub min_stage_episodes: u32,
+    pub plateau_window: u32,
+    pub plateau_tolerance: f64,
+}
+
+/// Asynchronous execution's clocks.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AsyncSpec {
+    /// Mean time between a module's actions (arbitrary units in the engine, milliseconds
+    /// in the swarm; 0 in the swarm means as fast as it can).
+    pub period: f64,
+    /// Relative jitter of the period in the swarm (0..1).
+    pub jitter: f64,
+    /// How long before its action a module's observation was taken (engine units).
+    pub observation_delay: f64,
+    /// Optional wall-clock limit of an episode in the swarm, milliseconds (0: none).
+    pub episode_time_limit_ms: u64,
+}
+
+impl Default for AsyncSpec {
+    fn default() -> Self {
+        AsyncSpec {
+            period: 1.0,
+            jitter: 0.0,
+            observation_delay: 0.5,
+            episode_time_limit_ms: 0,
+        }
+    }
+}
+
+/// Everything that determines a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    pub algorithm: Algorithm,
+    pub robot: RobotSpec,
+    pub episodes: u32,
+    pub steps: u32,
+    pub seed: u64,
+    pub alpha: f64,
+    pub beta: BetaSchedule,
+    pub learning: Learning,
+    pub observation: ObservationModel,
+    pub execution: Execution,
+    /// Feature set of LLGAPS (by name, see `agent::features`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub features: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub igaps: Option<IgapsSchedule>,
+    #[serde(default, rename = "async", skip_serializing_if = "Option::is_none")]
+    pub async_spec: Option<AsyncSpec>,
+}
+
+/// Defaults chosen from the sweep in docs/MODEL.md ("Default alpha and beta").
+pub const DEFAULT_ALPHA: f64 = 0.01;
+pub const DEFAULT_BETA: f64 = 1.0;
+pub const DEFAULT_STEPS: u32 = 50;
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        RunConfig {
+            algorithm: Algorithm::Gaps,
+            robot: RobotSpec {
+                modules: Some(6),
+                lattice: None,
+                lattice_file: None,
+            },
+            episodes: 3000,
+            steps: DEFAULT_STEPS,
+            seed: 1,
+            alpha: DEFAULT_ALPHA,
+            beta: BetaSchedule::constant(DEFAULT_BETA),
+            learning: Learning::Pooled,
+            observation: ObservationModel::Moore2,
+            execution: Execution::Sync,
+            features: None,
+            igaps: None,
+            async_spec: None,
+        }
+    }
+}
+
+/// A configuration that cannot be used, naming the field at fault.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("field `{field}`: {message}")]
+    Invalid { field: &'static str, message: String },
+}
+
+fn invalid(field: &'static str, message: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        field,
+        message: message.into(),
+    }
+}
+
+impl RunConfig {
+    /// Checks every field's range; the error names the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        match (&self.robot.modules, &self.robot.lattice) {
+            (Some(_), Some(_)) => {
+                return Err(invalid("robot", "give either `modules` or `lattice`, not both"))
+            }
+            (None, None) => return Err(invalid("robot", "give `modules` or `lattice`")),
+            (Some(n), None) if *n == 0 || *n > 1_000_000 => {
+                return Err(invalid("robot.modules", format!("{n} is not in 1..=1000000")))
+            }
+            _ => {}
+        }
+        if self.episodes == 0 {
+            return Err(invalid("episodes", "must be at least 1"));
+        }
+        if self.steps == 0 || self.steps > 100_000 {
+            return Err(invalid("steps", format!("{} is not in 1..=100000", self.steps)));
+        }
+        if !self.alpha.is_finite() || self.alpha < 0.0 {
+            return Err(invalid("alpha", format!("{} is not a finite number >= 0", self.alpha)));
+        }
+        for (f, b) in [("beta.start", self.beta.start), ("beta.end", self.beta.end)] {
+            if !b.is_finite() || b < 0.0 {
+                return Err(invalid(f, format!("{b} is not a finite number >= 0")));
+            }
+        }
+        if self.algorithm == Algorithm::Handcoded && self.observation == ObservationModel::VonNeumann
+        {
+            return Err(invalid(
+                "observation",
+                "the hand-coded policy needs a Moore observation",
+            ));
+        }
+        if let Some(s) = &self.igaps {
+            if s.sizes.is_empty() || s.sizes.windows(2).any(|w| w[0] >= w[1]) || s.sizes[0] == 0 {
+                return Err(invalid("igaps.sizes", "must be non-empty, positive and increasing"));
+            }
+            if s.max_stage_episodes == 0 || s.min_stage_episodes > s.max_stage_episodes {
+                return Err(invalid(
+                    "igaps.max_stage_episodes",
+                    "must be >= 1 and >= min_stage_episodes",
+                ));
+            }
+            if s.plateau_window == 0 {
+                return Err(invalid("igaps.plateau_window", "must be >= 1"));
+            }
+        }
+        if let Some(a) = &self.async_spec {
+            if !(a.period.is_finite() && a.period >= 0.0) {
+                return Err(invalid("async.period", "must be a finite number >= 0"));
+            }
+            if !(0.0..=1.0).contains(&a.jitter) {
+                return Err(invalid("async.jitter", "must be in 0..=1"));
+            }
+            if !(a.observation_delay.is_finite() && a.observation_delay >= 0.0) {
+                return Err(invalid("async.observation_delay", "must be a finite number >= 0"));
+            }
+        }
+        Ok(())
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).unwrap_or_else(|e| format!("# cannot serialize: {e}\n"))
+    }
+
+    pub fn from_toml(text: &str, path: &str) -> Result<RunConfig, ConfigError> {
+        let cfg: RunConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_string(),
+            message: e.to_string(),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    pub fn load(path: &Path) -> Result<RunConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// The asynchronous clocks in force (the defaults when none were given).
+    pub fn async_clocks(&self) -> AsyncSpec {
+        self.async_spec.unwrap_or_default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_round_trip() {
+        let mut c = RunConfig::default();
+        c.igaps = Some(IgapsSchedule {
+            sizes: vec![2, 4, 6],
+            max_stage_episodes: 100,
+            min_stage_episodes: 10,
+            plateau_window: 20,
+            plateau_tolerance: 0.05,
+        });
+        let t = c.to_toml();
+        let back = RunConfig::from_toml(&t, "run.toml").expect("parses");
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn unknown_field_is_named() {
+        let t = RunConfig::default().to_toml() + "\nbogus = 3\n";
+        let e = RunConfig::from_toml(&t, "x.toml").unwrap_err().to_string();
+        assert!(e.contains("x.toml") && e.contains("bogus"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_is_named() {
+        let mut c = RunConfig::default();
+        c.steps = 0;
+        assert!(c.validate().unwrap_err().to_string().contains("`steps`"));
+        let mut c = RunConfig::default();
+        c.alpha = f64::NAN;
+        assert!(c.validate().unwrap_err().to_string().contains("`alpha`"));
+    }
+
+    #[test]
+    fn beta_schedule_is_linear() {
+        let b = BetaSchedule { start: 1.0, end: 3.0 };
+        assert_eq!(b.at(0, 5), 1.0);
+        assert_eq!(b.at(4, 5), 3.0);
+        assert_eq!(b.at(2, 5), 2.0);
+        assert_eq!(BetaSchedule::constant(2.0).at(7, 10), 2.0);
+    }
+}
