@@ -1,1 +1,16 @@
+//! A module's mind: its policy, its learner, and the hand-coded baseline (model.md §6).
+//!
+//! The same code runs inside the in-process engine (all modules in one process) and inside
+//! each `agent` process of the distributed swarm.
 
+pub mod counts;
+pub mod features;
+pub mod handcoded;
+pub mod learner;
+pub mod policy;
+pub mod sampler;
+
+pub use counts::{Counts, SparseCounts};
+pub use learner::Learner;
+pub use policy::{AnyPolicy, Policy};
+pub use sampler::Sampler;

@@ -155,8 +155,8 @@ pub struct RunConfig {
 }
 
 /// Defaults chosen from the sweep in docs/MODEL.md ("Default alpha and beta").
-pub const DEFAULT_ALPHA: f64 = 0.01;
-pub const DEFAULT_BETA: f64 = 1.0;
+pub const DEFAULT_ALPHA: f64 = 0.03;
+pub const DEFAULT_BETA: f64 = 0.5;
 pub const DEFAULT_STEPS: u32 = 50;
 
 impl Default for RunConfig {

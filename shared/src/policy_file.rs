@@ -20,6 +20,9 @@ pub enum Representation {
     Table,
     /// A log-linear policy over the named feature set (one parameter per feature).
     Features { set: String },
+    /// A deterministic policy (the hand-coded baseline): a table with a single 1 per
+    /// observation row, the action taken, and 0 elsewhere.
+    Deterministic,
 }
 
 /// A saved policy.
@@ -123,7 +126,10 @@ impl PolicyFile {
     }
 
     fn check_consistent(&self, path: &str) -> Result<(), PolicyFileError> {
-        if let Representation::Table = self.representation {
+        if matches!(
+            self.representation,
+            Representation::Table | Representation::Deterministic
+        ) {
             let want = self.observation.count() * usize::from(self.actions);
             if self.params.len() != want {
                 return Err(PolicyFileError::Mismatch {

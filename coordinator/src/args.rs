@@ -1,0 +1,197 @@
+//! Command-line options of a run, turned into a [`RunConfig`].
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use shared::config::{Algorithm, AsyncSpec, BetaSchedule, Execution, IgapsSchedule, Learning, RobotSpec, RunConfig};
+use shared::ObservationModel;
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum AlgorithmArg {
+    Gaps,
+    Igaps,
+    Llgaps,
+    Handcoded,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum LearningArg {
+    Pooled,
+    Independent,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum ObservationArg {
+    Moore2,
+    Moore3,
+    Vonneumann,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum ExecutionArg {
+    Sync,
+    Async,
+}
+
+/// The options that define a run (shared by `train` and `swarm`).
+#[derive(Args, Clone, Debug)]
+pub struct RunArgs {
+    /// Start from this configuration (a `run.toml` of an earlier run); the other options
+    /// given override its fields.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Learning algorithm, or the hand-coded policy.
+    #[arg(long, value_enum)]
+    pub algorithm: Option<AlgorithmArg>,
+    /// Number of modules, laid out as a compact rectangle (3x2 for 6).
+    #[arg(long, conflicts_with = "lattice")]
+    pub modules: Option<u32>,
+    /// Initial configuration (and terrain) as a lattice file: `#` module, `X` obstacle,
+    /// `.` empty, last line is y = 0.
+    #[arg(long, value_name = "FILE")]
+    pub lattice: Option<PathBuf>,
+    /// Number of episodes (IGAPS: over all stages).
+    #[arg(long)]
+    pub episodes: Option<u32>,
+    /// Timesteps (rounds) per episode.
+    #[arg(long)]
+    pub steps: Option<u32>,
+    /// Seed of every random stream of the run.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Learning rate.
+    #[arg(long)]
+    pub alpha: Option<f64>,
+    /// Temperature (inverse): pi ~ exp(beta * theta).
+    #[arg(long)]
+    pub beta: Option<f64>,
+    /// Final temperature: beta goes linearly from --beta to this over the episodes.
+    #[arg(long)]
+    pub beta_final: Option<f64>,
+    /// Pooled (counters summed, one update for all) or independent learning.
+    #[arg(long, value_enum)]
+    pub learning: Option<LearningArg>,
+    /// Observation model (default moore2; moore3 when the lattice has obstacles).
+    #[arg(long, value_enum)]
+    pub observation: Option<ObservationArg>,
+    /// LLGAPS feature set (moore2-144, moore3-288, indicators-moore2, ...).
+    #[arg(long)]
+    pub features: Option<String>,
+    /// Synchronous rounds or asynchronous clocks.
+    #[arg(long, value_enum)]
+    pub execution: Option<ExecutionArg>,
+    /// IGAPS stage sizes, comma separated (default: 2, 4, ... up to the target).
+    #[arg(long, value_delimiter = ',')]
+    pub igaps_sizes: Option<Vec<u32>>,
+}
+
+impl RunArgs {
+    /// The configuration these options describe.
+    pub fn to_config(&self) -> Result<RunConfig> {
+        let mut c = match &self.config {
+            Some(p) => RunConfig::load(p).with_context(|| format!("loading configuration {}", p.display()))?,
+            None => RunConfig::default(),
+        };
+        if let Some(a) = self.algorithm {
+            c.algorithm = match a {
+                AlgorithmArg::Gaps => Algorithm::Gaps,
+                AlgorithmArg::Igaps => Algorithm::Igaps,
+                AlgorithmArg::Llgaps => Algorithm::Llgaps,
+                AlgorithmArg::Handcoded => Algorithm::Handcoded,
+            };
+        }
+        let mut lattice_has_obstacles = false;
+        if let Some(n) = self.modules {
+            c.robot = RobotSpec { modules: Some(n), lattice: None, lattice_file: None };
+        }
+        if let Some(p) = &self.lattice {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading lattice file {}", p.display()))?;
+            let l = world::parse_lattice(&text, &p.display().to_string())?;
+            lattice_has_obstacles = !l.obstacles().is_empty();
+            c.robot = RobotSpec { modules: None, lattice: Some(text), lattice_file: Some(p.display().to_string()) };
+        }
+        if let Some(v) = self.episodes {
+            c.episodes = v;
+        }
+        if let Some(v) = self.steps {
+            c.steps = v;
+        }
+        if let Some(v) = self.seed {
+            c.seed = v;
+        }
+        if let Some(v) = self.alpha {
+            c.alpha = v;
+        }
+        if let Some(v) = self.beta {
+            c.beta = BetaSchedule::constant(v);
+        }
+        if let Some(v) = self.beta_final {
+            c.beta.end = v;
+        }
+        if let Some(l) = self.learning {
+            c.learning = match l {
+                LearningArg::Pooled => Learning::Pooled,
+                LearningArg::Independent => Learning::Independent,
+            };
+        }
+        match self.observation {
+            Some(o) => {
+                c.observation = match o {
+                    ObservationArg::Moore2 => ObservationModel::Moore2,
+                    ObservationArg::Moore3 => ObservationModel::Moore3,
+                    ObservationArg::Vonneumann => ObservationModel::VonNeumann,
+                }
+            }
+            None if lattice_has_obstacles => c.observation = ObservationModel::Moore3,
+            None => {}
+        }
+        if let Some(f) = &self.features {
+            c.features = Some(f.clone());
+        }
+        if c.algorithm == Algorithm::Llgaps && c.features.is_none() {
+            c.features = Some(agent::features::default_for(c.observation).to_string());
+        }
+        if let Some(e) = self.execution {
+            c.execution = match e {
+                ExecutionArg::Sync => Execution::Sync,
+                ExecutionArg::Async => Execution::Async,
+            };
+        }
+        if c.execution == Execution::Async && c.async_spec.is_none() {
+            c.async_spec = Some(AsyncSpec::default());
+        }
+        if c.algorithm == Algorithm::Igaps {
+            let target = crate::robot::initial_lattice(&c.robot)?.module_count() as u32;
+            let sizes = match &self.igaps_sizes {
+                Some(s) => s.clone(),
+                None => c.igaps.as_ref().map(|s| s.sizes.clone()).unwrap_or_else(|| default_stage_sizes(target)),
+            };
+            if sizes.last() != Some(&target) {
+                bail!("--igaps-sizes: the last stage must be the target size {target}, got {sizes:?}");
+            }
+            let default = default_igaps(c.episodes, sizes.clone());
+            c.igaps = Some(IgapsSchedule { sizes, ..c.igaps.clone().unwrap_or(default) });
+        }
+        c.validate()?;
+        Ok(c)
+    }
+}
+
+/// IGAPS's default stages: 2, 4, 6, ... (every 2 modules) up to the target.
+pub fn default_stage_sizes(target: u32) -> Vec<u32> {
+    let mut v: Vec<u32> = (1..).map(|k| 2 * k).take_while(|&s| s < target).collect();
+    v.push(target);
+    v
+}
+
+/// IGAPS's default stage rule (see docs/MODEL.md, "IGAPS stages").
+pub fn default_igaps(episodes: u32, sizes: Vec<u32>) -> IgapsSchedule {
+    let stages = sizes.len() as u32;
+    IgapsSchedule {
+        sizes,
+        max_stage_episodes: (episodes / stages.max(1)).max(1),
+        min_stage_episodes: 100.min(episodes),
+        plateau_window: 100,
+        plateau_tolerance: 0.05,
+    }
+}

@@ -1,0 +1,290 @@
+//! The in-process engine: all modules of a robot in one process, the world's rules and
+//! the modules' learners run directly, with randomness split exactly as the swarm splits
+//! it (one stream per module for its actions, one for the world), so that the swarm in
+//! synchronous mode reproduces the engine's results bit for bit.
+
+use agent::policy::{LogLinearPolicy, TablePolicy};
+use agent::{AnyPolicy, Learner, SparseCounts};
+use shared::config::{Algorithm, Execution, Learning, RunConfig};
+use shared::rng::{self, Pcg64Mcg, Stream};
+use shared::Action;
+use world::Lattice;
+
+/// What one episode did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeResult {
+    pub episode: u32,
+    pub modules: u32,
+    pub reward: f64,
+    /// Actions that moved a module.
+    pub moves: u64,
+    /// Move actions that failed (NOP is neither).
+    pub failed: u64,
+}
+
+impl EpisodeResult {
+    pub const CSV_HEADER: &'static str = "episode,modules,reward,moves,failed";
+
+    /// One `curve.csv` row: only values the seed determines.
+    pub fn csv_row(&self) -> String {
+        format!(
+            "{},{},{},{},{}",
+            self.episode, self.modules, self.reward, self.moves, self.failed
+        )
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    #[error(transparent)]
+    Robot(#[from] crate::robot::RobotError),
+    #[error("field `features`: unknown feature set {0:?} (known: {known})", known = agent::features::NAMES.join(", "))]
+    UnknownFeatures(String),
+    #[error("field `features`: feature set {set:?} is for {set_obs} observations, the run uses {run_obs}")]
+    FeatureMismatch {
+        set: String,
+        set_obs: &'static str,
+        run_obs: &'static str,
+    },
+    #[error("field `observation`: the hand-coded policy needs Moore observations")]
+    HandcodedNeedsMoore,
+}
+
+/// The policy every module starts from under `cfg` (theta = 0, or the hand-coded table).
+pub fn initial_policy(cfg: &RunConfig) -> Result<AnyPolicy, EngineError> {
+    let obs = cfg.observation;
+    Ok(match cfg.algorithm {
+        Algorithm::Gaps | Algorithm::Igaps => AnyPolicy::Table(TablePolicy::zeros(obs, Action::COUNT)),
+        Algorithm::Llgaps => {
+            let name = cfg
+                .features
+                .clone()
+                .unwrap_or_else(|| agent::features::default_for(obs).to_string());
+            let fs = agent::features::by_name(&name).ok_or(EngineError::UnknownFeatures(name.clone()))?;
+            if fs.observation != obs {
+                return Err(EngineError::FeatureMismatch {
+                    set: name,
+                    set_obs: fs.observation.name(),
+                    run_obs: obs.name(),
+                });
+            }
+            AnyPolicy::LogLinear(LogLinearPolicy::zeros(std::sync::Arc::new(fs)))
+        }
+        Algorithm::Handcoded => {
+            if obs == shared::ObservationModel::VonNeumann {
+                return Err(EngineError::HandcodedNeedsMoore);
+            }
+            AnyPolicy::Fixed(agent::handcoded::policy(obs))
+        }
+    })
+}
+
+/// A learning run in one process.
+pub struct Engine {
+    pub cfg: RunConfig,
+    initial: Lattice,
+    pub lattice: Lattice,
+    /// One learner (pooled) or one per module (independent).
+    pub learners: Vec<Learner>,
+    module_rngs: Vec<Pcg64Mcg>,
+    world_rng: Pcg64Mcg,
+    order: Vec<u32>,
+    /// Episodes run so far (the next episode's index).
+    pub episode: u32,
+    /// Total episodes over which beta's schedule runs.
+    schedule_episodes: u32,
+}
+
+impl Engine {
+    /// An engine for `cfg` starting from `policy` on the robot `initial`.
+    pub fn with_policy(cfg: &RunConfig, initial: Lattice, policy: AnyPolicy) -> Engine {
+        let n = initial.module_count() as u32;
+        let beta = cfg.beta.at(0, cfg.episodes);
+        let count = match cfg.learning {
+            Learning::Pooled => 1,
+            Learning::Independent => n as usize,
+        };
+        let learners = (0..count).map(|_| Learner::new(policy.clone(), cfg.alpha, beta)).collect();
+        Engine {
+            cfg: cfg.clone(),
+            lattice: initial.clone(),
+            initial,
+            learners,
+            module_rngs: (0..n).map(|i| rng::stream(cfg.seed, Stream::Module(i))).collect(),
+            world_rng: rng::stream(cfg.seed, Stream::World),
+            order: (0..n).collect(),
+            episode: 0,
+            schedule_episodes: cfg.episodes,
+        }
+    }
+
+    /// An engine for `cfg` from its own robot and initial policy.
+    pub fn new(cfg: &RunConfig) -> Result<Engine, EngineError> {
+        let initial = crate::robot::initial_lattice(&cfg.robot)?;
+        let policy = initial_policy(cfg)?;
+        Ok(Engine::with_policy(cfg, initial, policy))
+    }
+
+    pub fn modules(&self) -> u32 {
+        self.initial.module_count() as u32
+    }
+
+    /// The learner of module `id`.
+    #[inline]
+    fn learner_index(&self, id: u32) -> usize {
+        if self.learners.len() == 1 {
+            0
+        } else {
+            id as usize
+        }
+    }
+
+    /// The temperature of episode `e`.
+    pub fn beta_at(&self, e: u32) -> f64 {
+        self.cfg.beta.at(e, self.schedule_episodes)
+    }
+
+    /// Runs one episode from the initial configuration and applies the learners' update.
+    pub fn run_episode(&mut self) -> EpisodeResult {
+        let result = match self.cfg.execution {
+            Execution::Sync => self.run_sync(),
+            Execution::Async => self.run_sync(),
+        };
+        if self.cfg.algorithm != Algorithm::Handcoded {
+            self.update(result.reward);
+        }
+        self.episode += 1;
+        result
+    }
+
+    fn begin(&mut self) -> i64 {
+        self.lattice.clone_from(&self.initial);
+        let beta = self.beta_at(self.episode);
+        for l in &mut self.learners {
+            l.begin_episode(beta);
+        }
+        self.lattice.sum_x()
+    }
+
+    fn run_sync(&mut self) -> EpisodeResult {
+        let start = self.begin();
+        let n = self.modules();
+        let model = self.cfg.observation;
+        let (mut moves, mut failed) = (0u64, 0u64);
+        for _ in 0..self.cfg.steps {
+            for (i, o) in self.order.iter_mut().enumerate() {
+                *o = i as u32;
+            }
+            rng::shuffle(&mut self.world_rng, &mut self.order);
+            for k in 0..n as usize {
+                let id = self.order[k];
+                let o = self.lattice.observe(id, model);
+                let li = self.learner_index(id);
+                let a = self.learners[li].act(o, &mut self.module_rngs[id as usize]);
+                let action = Action::ALL[a];
+                if self.lattice.try_move(id, action) {
+                    moves += 1;
+                } else if action != Action::Nop {
+                    failed += 1;
+                }
+            }
+        }
+        EpisodeResult {
+            episode: self.episode,
+            modules: n,
+            reward: (self.lattice.sum_x() - start) as f64 / f64::from(n),
+            moves,
+            failed,
+        }
+    }
+
+    /// One synchronous round on the current lattice, without reset or learning (for
+    /// debugging and tracing tools); returns how many modules moved.
+    pub fn step_round_for_debug(&mut self) -> u64 {
+        let n = self.modules();
+        for (i, o) in self.order.iter_mut().enumerate() {
+            *o = i as u32;
+        }
+        rng::shuffle(&mut self.world_rng, &mut self.order);
+        let mut moves = 0;
+        for k in 0..n as usize {
+            let id = self.order[k];
+            let o = self.lattice.observe(id, self.cfg.observation);
+            let li = self.learner_index(id);
+            let a = self.learners[li].act(o, &mut self.module_rngs[id as usize]);
+            moves += u64::from(self.lattice.try_move(id, Action::ALL[a]));
+        }
+        moves
+    }
+
+    /// The GAPS update at the episode's end: pooled counters summed (here they are already
+    /// one learner's), or each module's own.
+    fn update(&mut self, reward: f64) {
+        for l in &mut self.learners {
+            let c: SparseCounts = l.episode_counts();
+            l.update(&c, reward);
+        }
+    }
+
+    /// The policy to save: the pooled one, or module `id`'s.
+    pub fn policy_of(&self, id: u32) -> &AnyPolicy {
+        &self.learners[self.learner_index(id)].policy
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg(algorithm: Algorithm, modules: u32, episodes: u32, seed: u64) -> RunConfig {
+        let mut c = RunConfig::default();
+        c.algorithm = algorithm;
+        c.robot.modules = Some(modules);
+        c.episodes = episodes;
+        c.seed = seed;
+        c
+    }
+
+    fn run(c: &RunConfig) -> Vec<EpisodeResult> {
+        let mut e = Engine::new(c).expect("engine");
+        (0..c.episodes).map(|_| e.run_episode()).collect()
+    }
+
+    #[test]
+    fn same_seed_same_curve_other_seed_other_curve() {
+        let c = cfg(Algorithm::Gaps, 6, 30, 11);
+        assert_eq!(run(&c), run(&c));
+        let mut d = c.clone();
+        d.seed = 12;
+        assert_ne!(run(&c), run(&d));
+    }
+
+    #[test]
+    fn handcoded_policy_moves_east() {
+        for n in [4, 6, 9, 20] {
+            let r = run(&cfg(Algorithm::Handcoded, n, 5, 3));
+            let mean = r.iter().map(|e| e.reward).sum::<f64>() / r.len() as f64;
+            assert!(mean > 2.0, "{n} modules: mean reward {mean}");
+        }
+    }
+
+    #[test]
+    fn pooled_gaps_learns_on_six_modules() {
+        let r = run(&cfg(Algorithm::Gaps, 6, 1500, 5));
+        let first: f64 = r[..100].iter().map(|e| e.reward).sum::<f64>() / 100.0;
+        let last: f64 = r[r.len() - 100..].iter().map(|e| e.reward).sum::<f64>() / 100.0;
+        assert!(last > first + 3.0, "first {first}, last {last}");
+    }
+
+    #[test]
+    fn independent_learning_keeps_separate_policies() {
+        let mut c = cfg(Algorithm::Gaps, 4, 20, 2);
+        c.learning = Learning::Independent;
+        let mut e = Engine::new(&c).expect("engine");
+        for _ in 0..20 {
+            e.run_episode();
+        }
+        assert_eq!(e.learners.len(), 4);
+        assert_ne!(e.policy_of(0).as_dyn().params(), e.policy_of(1).as_dyn().params());
+    }
+}

@@ -1,0 +1,73 @@
+//! What a run writes into its directory: `curve.csv`, `timings.csv`, `run.toml`,
+//! `policy.bin` (and `policies/` for independent learners).
+
+use crate::engine::EpisodeResult;
+use anyhow::{Context, Result};
+use shared::policy_file::write_atomic;
+use std::path::{Path, PathBuf};
+
+/// The files of a run directory.
+pub struct RunDir {
+    pub dir: PathBuf,
+}
+
+impl RunDir {
+    pub fn create(dir: &Path) -> Result<RunDir> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating output directory {}", dir.display()))?;
+        Ok(RunDir { dir: dir.to_path_buf() })
+    }
+
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.dir.join(name)
+    }
+
+    /// Writes a file atomically.
+    pub fn write(&self, name: &str, bytes: &[u8]) -> Result<()> {
+        let p = self.path(name);
+        if let Some(parent) = p.parent() {
+            std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+        }
+        write_atomic(&p, bytes).with_context(|| format!("writing {}", p.display()))
+    }
+}
+
+/// `curve.csv`'s text: a header, then one row per episode.
+pub fn curve_csv(rows: &[EpisodeResult]) -> String {
+    let mut s = String::with_capacity(rows.len() * 24 + 64);
+    s.push_str(EpisodeResult::CSV_HEADER);
+    s.push('\n');
+    for r in rows {
+        s.push_str(&r.csv_row());
+        s.push('\n');
+    }
+    s
+}
+
+/// Parses a `curve.csv` back (for experiments, plots and resumed runs).
+pub fn read_curve(path: &Path) -> Result<Vec<EpisodeResult>> {
+    let mut rdr = csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut out = Vec::new();
+    for (i, rec) in rdr.records().enumerate() {
+        let rec = rec.with_context(|| format!("{}: line {}", path.display(), i + 2))?;
+        let field = |k: usize, name: &str| -> Result<&str> {
+            rec.get(k).with_context(|| format!("{}: line {}: missing column {name}", path.display(), i + 2))
+        };
+        let parse_err = |name: &str| format!("{}: line {}: bad {name}", path.display(), i + 2);
+        out.push(EpisodeResult {
+            episode: field(0, "episode")?.parse().with_context(|| parse_err("episode"))?,
+            modules: field(1, "modules")?.parse().with_context(|| parse_err("modules"))?,
+            reward: field(2, "reward")?.parse().with_context(|| parse_err("reward"))?,
+            moves: field(3, "moves")?.parse().with_context(|| parse_err("moves"))?,
+            failed: field(4, "failed")?.parse().with_context(|| parse_err("failed"))?,
+        });
+    }
+    Ok(out)
+}
+
+/// Mean of the rewards of `rows`.
+pub fn mean_reward(rows: &[EpisodeResult]) -> f64 {
+    if rows.is_empty() {
+        return 0.0;
+    }
+    rows.iter().map(|r| r.reward).sum::<f64>() / rows.len() as f64
+}
