@@ -1,1 +1,4 @@
-fn main() {}
+//! The integration tests: one binary (as in ripgrep) whose modules spawn the real
+//! `coordinator`, `world-server` and `agent` binaries.
+
+mod cli;
