@@ -6,6 +6,8 @@
 pub mod counts;
 pub mod features;
 pub mod handcoded;
+pub mod init;
+pub mod agent_loop;
 pub mod learner;
 pub mod policy;
 pub mod sampler;

@@ -161,7 +161,7 @@ impl RunArgs {
             c.async_spec = Some(AsyncSpec::default());
         }
         if c.algorithm == Algorithm::Igaps {
-            let target = crate::robot::initial_lattice(&c.robot)?.module_count() as u32;
+            let target = world::format::initial_lattice(&c.robot)?.module_count() as u32;
             let sizes = match &self.igaps_sizes {
                 Some(s) => s.clone(),
                 None => c.igaps.as_ref().map(|s| s.sizes.clone()).unwrap_or_else(|| default_stage_sizes(target)),

@@ -3,7 +3,6 @@
 //! it (one stream per module for its actions, one for the world), so that the swarm in
 //! synchronous mode reproduces the engine's results bit for bit.
 
-use agent::policy::{LogLinearPolicy, TablePolicy};
 use agent::{AnyPolicy, Learner, SparseCounts};
 use shared::config::{Algorithm, Execution, Learning, RunConfig};
 use shared::rng::{self, Pcg64Mcg, Stream};
@@ -37,47 +36,12 @@ impl EpisodeResult {
 #[derive(Debug, thiserror::Error)]
 pub enum EngineError {
     #[error(transparent)]
-    Robot(#[from] crate::robot::RobotError),
-    #[error("field `features`: unknown feature set {0:?} (known: {known})", known = agent::features::NAMES.join(", "))]
-    UnknownFeatures(String),
-    #[error("field `features`: feature set {set:?} is for {set_obs} observations, the run uses {run_obs}")]
-    FeatureMismatch {
-        set: String,
-        set_obs: &'static str,
-        run_obs: &'static str,
-    },
-    #[error("field `observation`: the hand-coded policy needs Moore observations")]
-    HandcodedNeedsMoore,
+    Robot(#[from] world::format::RobotError),
+    #[error(transparent)]
+    Policy(#[from] agent::init::InitError),
 }
 
-/// The policy every module starts from under `cfg` (theta = 0, or the hand-coded table).
-pub fn initial_policy(cfg: &RunConfig) -> Result<AnyPolicy, EngineError> {
-    let obs = cfg.observation;
-    Ok(match cfg.algorithm {
-        Algorithm::Gaps | Algorithm::Igaps => AnyPolicy::Table(TablePolicy::zeros(obs, Action::COUNT)),
-        Algorithm::Llgaps => {
-            let name = cfg
-                .features
-                .clone()
-                .unwrap_or_else(|| agent::features::default_for(obs).to_string());
-            let fs = agent::features::by_name(&name).ok_or(EngineError::UnknownFeatures(name.clone()))?;
-            if fs.observation != obs {
-                return Err(EngineError::FeatureMismatch {
-                    set: name,
-                    set_obs: fs.observation.name(),
-                    run_obs: obs.name(),
-                });
-            }
-            AnyPolicy::LogLinear(LogLinearPolicy::zeros(std::sync::Arc::new(fs)))
-        }
-        Algorithm::Handcoded => {
-            if obs == shared::ObservationModel::VonNeumann {
-                return Err(EngineError::HandcodedNeedsMoore);
-            }
-            AnyPolicy::Fixed(agent::handcoded::policy(obs))
-        }
-    })
-}
+pub use agent::init::initial_policy;
 
 /// A learning run in one process.
 pub struct Engine {
@@ -120,7 +84,7 @@ impl Engine {
 
     /// An engine for `cfg` from its own robot and initial policy.
     pub fn new(cfg: &RunConfig) -> Result<Engine, EngineError> {
-        let initial = crate::robot::initial_lattice(&cfg.robot)?;
+        let initial = world::format::initial_lattice(&cfg.robot)?;
         let policy = initial_policy(cfg)?;
         Ok(Engine::with_policy(cfg, initial, policy))
     }

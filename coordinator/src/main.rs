@@ -23,6 +23,23 @@ enum Command {
         #[arg(long, default_value = "runs/train")]
         out: PathBuf,
     },
+    /// Learn with the distributed swarm: a world-server process and one agent process
+    /// per module, talking over iceoryx2 shared memory (the same results as `train` for
+    /// the same seed in synchronous mode).
+    Swarm {
+        #[command(flatten)]
+        run: RunArgs,
+        /// Output directory: curve.csv, timings.csv, policy.bin, run.toml, logs/.
+        #[arg(long, default_value = "runs/swarm")]
+        out: PathBuf,
+        /// The run's iceoryx2 namespace (default: a fresh unique id).
+        #[arg(long)]
+        run_id: Option<String>,
+    },
+    /// Reproduce one of the seeds' experiments: parallel runs, CSVs and PNG plots.
+    Experiment(coordinator::experiment::ExperimentArgs),
+    /// Draw an episode of a saved policy: a strip of frames (.png) or an animation (.gif).
+    Render(coordinator::render::RenderArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -41,13 +58,24 @@ fn main() -> std::process::ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Swarm { run, out, run_id } => {
+            let cfg = run.to_config()?;
+            let dir = RunDir::create(&out)?;
+            let opts = coordinator::swarm::SwarmOptions { run_id, ..Default::default() };
+            let summary = coordinator::swarm::run_swarm(&cfg, &dir, &opts)?;
+            summary.print(&format!("swarm {} ({} agent processes)", cfg.algorithm.name(), world::format::initial_lattice(&cfg.robot)?.module_count()));
+            println!("  outputs in {}", out.display());
+            Ok(())
+        }
         Command::Train { run, out } => {
             let cfg = run.to_config()?;
             let dir = RunDir::create(&out)?;
             let summary = coordinator::train::train(&cfg, &dir)?;
-            summary.print(&format!("train {} ({} modules)", cfg.algorithm.name(), coordinator::robot::initial_lattice(&cfg.robot)?.module_count()));
+            summary.print(&format!("train {} ({} modules)", cfg.algorithm.name(), world::format::initial_lattice(&cfg.robot)?.module_count()));
             println!("  outputs in {}", out.display());
             Ok(())
         }
+        Command::Experiment(args) => coordinator::experiment::run(args),
+        Command::Render(args) => coordinator::render::run(args),
     }
 }

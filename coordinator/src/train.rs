@@ -102,6 +102,7 @@ pub fn write_outputs(dir: &RunDir, cfg: &RunConfig, engine: &Engine, rows: &[Epi
 
 /// `coordinator train`.
 pub fn train(cfg: &RunConfig, dir: &RunDir) -> Result<Summary> {
+    if cfg.algorithm == shared::config::Algorithm::Igaps { return crate::igaps::train_igaps(cfg, dir); }
     let pb = progress_bar(u64::from(cfg.episodes), cfg.algorithm.name());
     let t0 = Instant::now();
     let (engine, rows) = run_engine(cfg, |r, rows| {

@@ -8,6 +8,8 @@
 
 pub mod action;
 pub mod config;
+#[cfg(not(no_transport))]
+pub mod messages;
 pub mod observation;
 pub mod policy_file;
 pub mod rng;

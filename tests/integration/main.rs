@@ -2,3 +2,4 @@
 //! `coordinator`, `world-server` and `agent` binaries.
 
 mod cli;
+mod swarm;

@@ -160,6 +160,27 @@ pub enum ReadLatticeError {
     Lattice(#[from] LatticeError),
 }
 
+/// A configuration's robot that cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotError {
+    #[error(transparent)]
+    Lattice(#[from] LatticeError),
+    #[error("field `robot`: give `modules` or `lattice`")]
+    Missing,
+}
+
+/// The initial lattice of a run's robot: its lattice text, or a compact rectangle.
+pub fn initial_lattice(spec: &shared::config::RobotSpec) -> Result<Lattice, RobotError> {
+    match (&spec.modules, &spec.lattice) {
+        (_, Some(text)) => {
+            let name = spec.lattice_file.as_deref().unwrap_or("robot.lattice");
+            Ok(parse_lattice(text, name)?)
+        }
+        (Some(n), None) => Ok(Lattice::rectangle(*n)),
+        (None, None) => Err(RobotError::Missing),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

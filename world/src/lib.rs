@@ -8,6 +8,7 @@ pub mod format;
 pub mod lattice;
 pub mod observe;
 pub mod rules;
+pub mod server;
 pub mod transform;
 
 pub use format::{parse_lattice, LatticeError};

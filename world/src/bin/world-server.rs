@@ -20,9 +20,15 @@ enum Command {
         /// A lattice file (`#` module, `X` obstacle, `.` empty; last line is y = 0).
         file: PathBuf,
     },
+    /// Serve a swarm (started by the coordinator).
+    Serve(world::server::ServeArgs),
 }
 
 fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .with_writer(std::io::stderr)
+        .init();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -35,6 +41,7 @@ fn main() -> std::process::ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
+        Command::Serve(args) => world::server::serve(&args),
         Command::LegalMoves { file } => {
             let mut l = world::format::read_lattice(&file)
                 .with_context(|| format!("reading lattice {}", file.display()))?;

@@ -1,0 +1,49 @@
+//! The policy a module starts from, as a run's configuration asks for it.
+
+use crate::policy::{LogLinearPolicy, TablePolicy};
+use crate::AnyPolicy;
+use shared::config::{Algorithm, RunConfig};
+use shared::Action;
+
+#[derive(Debug, thiserror::Error)]
+pub enum InitError {
+    #[error("field `features`: unknown feature set {0:?} (known: {known})", known = crate::features::NAMES.join(", "))]
+    UnknownFeatures(String),
+    #[error("field `features`: feature set {set:?} is for {set_obs} observations, the run uses {run_obs}")]
+    FeatureMismatch {
+        set: String,
+        set_obs: &'static str,
+        run_obs: &'static str,
+    },
+    #[error("field `observation`: the hand-coded policy needs Moore observations")]
+    HandcodedNeedsMoore,
+}
+
+/// The policy every module starts from under `cfg` (theta = 0, or the hand-coded table).
+pub fn initial_policy(cfg: &RunConfig) -> Result<AnyPolicy, InitError> {
+    let obs = cfg.observation;
+    Ok(match cfg.algorithm {
+        Algorithm::Gaps | Algorithm::Igaps => AnyPolicy::Table(TablePolicy::zeros(obs, Action::COUNT)),
+        Algorithm::Llgaps => {
+            let name = cfg
+                .features
+                .clone()
+                .unwrap_or_else(|| crate::features::default_for(obs).to_string());
+            let fs = crate::features::by_name(&name).ok_or(InitError::UnknownFeatures(name.clone()))?;
+            if fs.observation != obs {
+                return Err(InitError::FeatureMismatch {
+                    set: name,
+                    set_obs: fs.observation.name(),
+                    run_obs: obs.name(),
+                });
+            }
+            AnyPolicy::LogLinear(LogLinearPolicy::zeros(std::sync::Arc::new(fs)))
+        }
+        Algorithm::Handcoded => {
+            if obs == shared::ObservationModel::VonNeumann {
+                return Err(InitError::HandcodedNeedsMoore);
+            }
+            AnyPolicy::Fixed(crate::handcoded::policy(obs))
+        }
+    })
+}

@@ -1,0 +1,21 @@
+//! `agent`: one module of the swarm, in its own process. It knows its module id, its
+//! configuration, its observations and its reward, nothing else: it holds its policy and
+//! learner (the same code as the in-process engine) and talks over iceoryx2.
+
+use agent::agent_loop::{run_agent, AgentArgs};
+use clap::Parser;
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let args = AgentArgs::parse();
+    match run_agent(&args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("agent {}: error: {e:#}", args.module);
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,135 @@
+//! Starting and watching the swarm's processes (tokio): one task per child reports its
+//! exit, one task reports Ctrl-C / SIGTERM; the driver thread hears both through a channel.
+
+use anyhow::{Context, Result};
+use shared::transport::Peer;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::sync::mpsc;
+use std::time::Duration;
+
+/// Something the driver must hear about.
+#[derive(Debug)]
+pub enum Event {
+    /// A child process ended (status text for the report).
+    Exited { who: Peer, pid: u32, status: String, success: bool },
+    /// The user asked us to stop (SIGINT or SIGTERM).
+    Interrupted,
+}
+
+/// The swarm's child processes, run by a tokio runtime of their own.
+pub struct Supervisor {
+    rt: tokio::runtime::Runtime,
+    pids: HashMap<Peer, u32>,
+    events_tx: mpsc::Sender<Event>,
+    pub events: mpsc::Receiver<Event>,
+    done: HashMap<Peer, tokio::sync::oneshot::Receiver<()>>,
+}
+
+/// Where the workspace's binaries are: `SRMR_BIN_DIR`, or beside the running coordinator.
+pub fn bin_dir() -> Result<PathBuf> {
+    if let Some(d) = std::env::var_os("SRMR_BIN_DIR") {
+        return Ok(PathBuf::from(d));
+    }
+    let exe = std::env::current_exe().context("locating the coordinator binary")?;
+    Ok(exe.parent().map(Path::to_path_buf).unwrap_or_default())
+}
+
+impl Supervisor {
+    pub fn new() -> Result<Supervisor> {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .thread_name("supervisor")
+            .build()
+            .context("starting the supervisor runtime")?;
+        let (events_tx, events) = mpsc::channel();
+        let tx = events_tx.clone();
+        rt.spawn(async move {
+            let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(s) => s,
+                Err(e) => {
+                    tracing::warn!(error = %e, "cannot watch SIGTERM");
+                    return;
+                }
+            };
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+            let _ = tx.send(Event::Interrupted);
+        });
+        Ok(Supervisor { rt, pids: HashMap::new(), events_tx, events, done: HashMap::new() })
+    }
+
+    /// Starts `program args` as peer `who`, in its own process group (so a Ctrl-C in the
+    /// terminal reaches only the coordinator, which then stops everyone in order), with
+    /// stderr going to `log`.
+    pub fn spawn(&mut self, who: Peer, program: &Path, args: &[String], log: &Path) -> Result<u32> {
+        let log_file = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
+        let _guard = self.rt.enter();
+        let mut cmd = tokio::process::Command::new(program);
+        cmd.args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::from(log_file))
+            .process_group(0)
+            .kill_on_drop(true);
+        let mut child = cmd.spawn().with_context(|| format!("starting {} ({})", who, program.display()))?;
+        let pid = child.id().unwrap_or(0);
+        self.pids.insert(who, pid);
+        let tx = self.events_tx.clone();
+        let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+        self.done.insert(who, done_rx);
+        self.rt.spawn(async move {
+            let (status, success) = match child.wait().await {
+                Ok(s) => (s.to_string(), s.success()),
+                Err(e) => (format!("wait failed: {e}"), false),
+            };
+            let _ = tx.send(Event::Exited { who, pid, status, success });
+            let _ = done_tx.send(());
+        });
+        Ok(pid)
+    }
+
+    pub fn pid(&self, who: Peer) -> Option<u32> {
+        self.pids.get(&who).copied()
+    }
+
+    /// Sends `sig` to peer `who`'s process (for tests and fault injection).
+    pub fn signal(&self, who: Peer, sig: i32) {
+        if let Some(pid) = self.pid(who) {
+            // SAFETY: kill(2) with a pid we started; no memory is touched.
+            unsafe {
+                kill(pid as i32, sig);
+            }
+        }
+    }
+
+    /// Waits up to `grace` for every child to exit on its own, then kills the rest.
+    pub fn finish(mut self, grace: Duration) {
+        let done = std::mem::take(&mut self.done);
+        let pids = self.pids.clone();
+        self.rt.block_on(async move {
+            let deadline = tokio::time::Instant::now() + grace;
+            for (who, mut rx) in done {
+                if tokio::time::timeout_at(deadline, &mut rx).await.is_err() {
+                    tracing::warn!(%who, "did not exit in time; killing it");
+                    if let Some(pid) = pids.get(&who) {
+                        // SAFETY: as above.
+                        unsafe {
+                            kill(*pid as i32, 9);
+                        }
+                    }
+                    let _ = tokio::time::timeout(Duration::from_secs(2), &mut rx).await;
+                }
+            }
+        });
+        self.rt.shutdown_timeout(Duration::from_secs(2));
+    }
+}
+
+extern "C" {
+    fn kill(pid: i32, sig: i32) -> i32;
+}

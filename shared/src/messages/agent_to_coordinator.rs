@@ -1,0 +1,18 @@
+//! Agent to coordinator (control).
+
+use super::coordinator_to_agent::WireCounts;
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum AgentToCoordinator {
+    /// The agent for `module` is up.
+    Hello { module: u32, pid: u32 },
+    /// Pooled learning: my counters of `episode`.
+    Counts { module: u32, episode: u32, counts: WireCounts },
+    /// I applied the update of `episode`; `checksum` is a hash of my parameters.
+    Updated { module: u32, episode: u32, checksum: u64 },
+    /// My policy is written.
+    Saved { module: u32, path: String },
+    /// Something went wrong on my side.
+    Problem { module: u32, message: String },
+}

@@ -1,0 +1,26 @@
+//! Coordinator to agent (control).
+
+use serde::{Deserialize, Serialize};
+
+/// Counters in canonical sparse form, as `agent::SparseCounts` holds them.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct WireCounts {
+    pub actions: u32,
+    pub obs: Vec<u32>,
+    pub counts: Vec<u32>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum CoordinatorToAgent {
+    /// Answer to the agent's `Hello`.
+    Welcome,
+    /// The episode ended with this reward. Independent learners update from their own
+    /// counters and answer `Updated`; pooled learners answer `Counts`.
+    EpisodeEnd { episode: u32, reward: f64 },
+    /// Pooled learning: the sum of every module's counters; apply the update with it.
+    PooledUpdate { episode: u32, reward: f64, counts: WireCounts },
+    /// Write your policy to this file (atomically) and answer `Saved`.
+    SavePolicy { path: String, beta: f64, note: String },
+    /// Stop.
+    Shutdown,
+}

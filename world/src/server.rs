@@ -1,0 +1,197 @@
+//! The world-server's loop: owns the lattice, grants turns in the seeded random order of
+//! each round (synchronous) or applies requests in arrival order (asynchronous), and
+//! publishes the lattice after every round for observers.
+
+use crate::Lattice;
+use anyhow::{bail, Context, Result};
+use shared::config::RunConfig;
+use shared::messages::agent_to_world::AgentToWorld;
+use shared::messages::coordinator_to_world::CoordinatorToWorld;
+use shared::messages::world_to_agent::WorldToAgent;
+use shared::messages::world_to_coordinator::WorldToCoordinator;
+use shared::messages::{decode, encode, Direction};
+use shared::rng::{self, Pcg64Mcg, Stream};
+use shared::transport::{Incoming, IpcOptions, IpcTransport, Peer, StateBroadcast, Transport};
+use shared::Action;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct ServeArgs {
+    /// The run's id: its iceoryx2 namespace.
+    #[arg(long)]
+    pub run_id: String,
+    /// Number of agents in the swarm.
+    #[arg(long)]
+    pub agents: u32,
+    /// The run's configuration (run.toml).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Report an agent that has not answered its turn for this long (ms).
+    #[arg(long, default_value_t = 5000)]
+    pub turn_timeout_ms: u64,
+}
+
+/// A lattice snapshot as published to observers (bincode): episode, step, positions.
+#[derive(serde::Serialize, serde::Deserialize, Debug, Clone, PartialEq)]
+pub struct StateFrame {
+    pub episode: u32,
+    pub step: u32,
+    pub modules: Vec<(i32, i32)>,
+    pub obstacles: Vec<(i32, i32)>,
+}
+
+struct World {
+    cfg: RunConfig,
+    initial: Lattice,
+    lattice: Lattice,
+    rng: Pcg64Mcg,
+    t: IpcTransport,
+    order: Vec<u32>,
+    turn_timeout: Duration,
+    /// Requests the world refused (wrong id, wrong turn, bad action).
+    refused: u64,
+}
+
+pub fn serve(args: &ServeArgs) -> Result<()> {
+    let cfg = RunConfig::load(&args.config).with_context(|| format!("loading {}", args.config.display()))?;
+    let initial = crate::format::initial_lattice(&cfg.robot)?;
+    let n = initial.module_count() as u32;
+    if n != args.agents {
+        bail!("the configuration's robot has {n} modules but --agents is {}", args.agents);
+    }
+    let layout = shared::messages::layout_for(&args.run_id, args.agents, &cfg);
+    let mut t = IpcTransport::open(&layout, Peer::World, &IpcOptions::default()).context("opening the world's endpoint")?;
+    if !t.wait_connected(Peer::Coordinator, Duration::from_secs(20))? {
+        bail!("the coordinator of run {} is not there", args.run_id);
+    }
+    let hello = WorldToCoordinator::Hello { pid: std::process::id(), modules: n };
+    t.send_ctrl(Peer::Coordinator, &encode(Direction::WorldToCoordinator, &hello))?;
+    let mut w = World {
+        rng: rng::stream(cfg.seed, Stream::World),
+        lattice: initial.clone(),
+        initial,
+        t,
+        order: (0..n).collect(),
+        turn_timeout: Duration::from_millis(args.turn_timeout_ms),
+        refused: 0,
+        cfg,
+    };
+    loop {
+        let Some(msg) = w.t.recv(Duration::from_millis(500))? else {
+            if !w.t.peer_alive(Peer::Coordinator)? {
+                bail!("orphaned: the coordinator went away");
+            }
+            continue;
+        };
+        match msg {
+            Incoming::Ctrl(bytes) => match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
+                Ok(CoordinatorToWorld::Welcome) => {}
+                Ok(CoordinatorToWorld::RunEpisode { episode, modules, beta }) => {
+                    if modules != n {
+                        bail!("episode {episode} asks for {modules} modules, this world has {n}");
+                    }
+                    let done = w.run_sync(episode, beta)?;
+                    w.t.send_ctrl(Peer::Coordinator, &encode(Direction::WorldToCoordinator, &done))?;
+                }
+                Ok(CoordinatorToWorld::Shutdown) => return Ok(()),
+                Err(e) => bail!("bad control message from the coordinator: {e}"),
+            },
+            Incoming::Hot(f) => {
+                w.refused += 1;
+                tracing::warn!(?f, "request outside an episode; refused");
+            }
+        }
+    }
+}
+
+impl World {
+    fn publish(&mut self, episode: u32, step: u32) {
+        let frame = StateFrame {
+            episode,
+            step,
+            modules: self.lattice.positions().iter().map(|p| (p.x, p.y)).collect(),
+            obstacles: self.lattice.obstacles().iter().map(|p| (p.x, p.y)).collect(),
+        };
+        if let Ok(bytes) = bincode::serde::encode_to_vec(&frame, bincode::config::standard()) {
+            if let Err(e) = self.t.publish_state(&bytes) {
+                tracing::debug!(error = %e, "state not published");
+            }
+        }
+    }
+
+    /// One synchronous episode: T rounds, each in a fresh random order, each module
+    /// observing just before its own turn (exactly the engine's `run_sync`).
+    fn run_sync(&mut self, episode: u32, beta: f64) -> Result<WorldToCoordinator> {
+        self.lattice.clone_from(&self.initial);
+        let start = self.lattice.sum_x();
+        let n = self.lattice.module_count() as u32;
+        let model = self.cfg.observation;
+        let (mut moves, mut failed, mut requests) = (0u64, 0u64, 0u64);
+        for step in 0..self.cfg.steps {
+            for (i, o) in self.order.iter_mut().enumerate() {
+                *o = i as u32;
+            }
+            rng::shuffle(&mut self.rng, &mut self.order);
+            for k in 0..n as usize {
+                let id = self.order[k];
+                let observation = self.lattice.observe(id, model);
+                let turn = WorldToAgent::YourTurn { module: id, episode, step, observation, beta };
+                self.t.send_hot(Peer::Agent(id), &turn.encode())?;
+                let action = self.await_act(id, episode, step)?;
+                requests += 1;
+                let action = Action::ALL[action as usize];
+                if self.lattice.try_move(id, action) {
+                    moves += 1;
+                } else if action != Action::Nop {
+                    failed += 1;
+                }
+            }
+            self.publish(episode, step);
+        }
+        Ok(WorldToCoordinator::EpisodeDone {
+            episode,
+            modules: n,
+            sum_x_start: start,
+            sum_x_end: self.lattice.sum_x(),
+            moves,
+            failed,
+            requests,
+        })
+    }
+
+    /// Waits for module `id`'s action for (episode, step); refuses and counts any other
+    /// request (another id speaking out of turn, a stale step, a bad action).
+    fn await_act(&mut self, id: u32, episode: u32, step: u32) -> Result<u8> {
+        let started = Instant::now();
+        loop {
+            let Some(msg) = self.t.recv(Duration::from_millis(200))? else {
+                if started.elapsed() > self.turn_timeout {
+                    let alive = self.t.peer_alive(Peer::Agent(id))?;
+                    bail!(
+                        "agent {id} did not act in episode {episode} step {step} within {:?} ({})",
+                        self.turn_timeout,
+                        if alive { "alive but silent" } else { "its process is gone" }
+                    );
+                }
+                continue;
+            };
+            match msg {
+                Incoming::Hot(f) => match AgentToWorld::decode(&f, Action::COUNT) {
+                    Ok(AgentToWorld::Act { module, episode: e, step: s, action }) if module == id && e == episode && s == step => {
+                        return Ok(action);
+                    }
+                    other => {
+                        self.refused += 1;
+                        tracing::warn!(?other, expected = id, "request refused: not this module's turn");
+                    }
+                },
+                Incoming::Ctrl(bytes) => match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
+                    Ok(CoordinatorToWorld::Shutdown) => bail!("shut down by the coordinator mid-episode"),
+                    Ok(other) => tracing::warn!(?other, "control message mid-episode ignored"),
+                    Err(e) => bail!("bad control message from the coordinator: {e}"),
+                },
+            }
+        }
+    }
+}
