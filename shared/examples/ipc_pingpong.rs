@@ -1,0 +1,365 @@
+//! Ping-pong between two processes over the iceoryx2 transport.
+//!
+//! ```text
+//! cargo run --release -p shared --example ipc_pingpong -- [ROUNDS] [--raw] [--idle SECS]
+//! ```
+//!
+//! The parent ("world") re-executes this binary as the child ("agent-0"),
+//! sends `ROUNDS` (default 200000) hot frames one at a time and waits for each
+//! echo: HotFrame sample + event notification + blocking listener wait, the
+//! transport's pattern. By default the real [`IpcTransport`] is used; `--raw`
+//! runs the same pattern on bare iceoryx2 ports (no ordering header, no
+//! bookkeeping) to show the transport's own overhead.
+//!
+//! Afterwards both processes block in `recv` with no traffic for `SECS`
+//! (default 5) seconds and report the CPU they used meanwhile.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use shared::transport::ipc as tipc;
+use shared::transport::ipc::{IpcOptions, IpcTransport};
+use shared::transport::{unique_run_id, HotFrame, Incoming, Peer, SwarmLayout, Transport};
+
+type Error = Box<dyn std::error::Error>;
+
+const TIMEOUT: Duration = Duration::from_secs(10);
+
+fn main() -> Result<(), Error> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.first().map(String::as_str) == Some("child") {
+        let run_id = args.get(1).ok_or("child: missing run id")?.clone();
+        let raw = args.get(2).map(String::as_str) == Some("raw");
+        let layout = SwarmLayout::new(run_id, 1, 1024);
+        return if raw { raw::child(&layout) } else { child(&layout) };
+    }
+    let mut rounds: u32 = 200_000;
+    let mut raw = false;
+    let mut idle = Duration::from_secs(5);
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--raw" => raw = true,
+            "--idle" => {
+                let secs: f64 = it.next().ok_or("--idle needs seconds")?.parse()?;
+                idle = Duration::from_secs_f64(secs);
+            }
+            n => rounds = n.parse()?,
+        }
+    }
+    let layout = SwarmLayout::new(unique_run_id("pingpong"), 1, 1024);
+    let result = if raw {
+        raw::parent(&layout, rounds, idle)
+    } else {
+        parent(&layout, rounds, idle)
+    };
+    // Everything is dropped by now; delete iceoryx2's per-prefix leftovers.
+    let removed = tipc::remove_run_resources(&layout)?;
+    let left = tipc::run_resources(&layout)?;
+    println!("cleanup: removed {removed} leftover path(s), {} remain", left.len());
+    result
+}
+
+fn spawn_child(layout: &SwarmLayout, raw: bool) -> Result<std::process::Child, Error> {
+    let exe = std::env::current_exe()?;
+    let mut cmd = Command::new(exe);
+    cmd.arg("child").arg(&layout.run_id);
+    if raw {
+        cmd.arg("raw");
+    }
+    Ok(cmd.stdin(Stdio::null()).spawn()?)
+}
+
+fn frame(i: u32) -> HotFrame {
+    HotFrame {
+        kind: 1,
+        module: 0,
+        episode: 0,
+        step: i,
+        a: u64::from(i) * 3,
+        b: 0,
+    }
+}
+
+fn report(mode: &str, rounds: u32, elapsed: Duration) {
+    let rate = f64::from(rounds) / elapsed.as_secs_f64();
+    println!(
+        "[{mode}] {rounds} round trips in {:.3} s: {:.0} round trips/s, mean RTT {:.2} us",
+        elapsed.as_secs_f64(),
+        rate,
+        elapsed.as_secs_f64() * 1e6 / f64::from(rounds)
+    );
+}
+
+/// CPU time of this process so far: (utime+stime from /proc/self/stat in
+/// seconds, assuming 100 ticks/s; on-CPU ns of the main thread from
+/// /proc/self/schedstat; voluntary context switches).
+#[derive(Clone, Copy, Debug)]
+struct Cpu {
+    ticks_s: f64,
+    sched_ns: u64,
+    voluntary_switches: u64,
+}
+
+fn cpu_now() -> Result<Cpu, Error> {
+    let stat = std::fs::read_to_string("/proc/self/stat")?;
+    // fields after the ")" that closes the command name; utime/stime are
+    // fields 14 and 15 of the full line, i.e. 12 and 13 after it
+    let rest = stat.rsplit_once(')').ok_or("bad /proc/self/stat")?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let utime: u64 = f.get(11).ok_or("bad stat")?.parse()?;
+    let stime: u64 = f.get(12).ok_or("bad stat")?.parse()?;
+    let sched = std::fs::read_to_string("/proc/self/schedstat")?;
+    let sched_ns: u64 = sched.split_whitespace().next().ok_or("bad schedstat")?.parse()?;
+    let status = std::fs::read_to_string("/proc/self/status")?;
+    let voluntary_switches = status
+        .lines()
+        .find_map(|l| l.strip_prefix("voluntary_ctxt_switches:"))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or(0);
+    Ok(Cpu {
+        ticks_s: (utime + stime) as f64 / 100.0,
+        sched_ns,
+        voluntary_switches,
+    })
+}
+
+fn idle_line(who: &str, before: Cpu, after: Cpu, wall: Duration) -> String {
+    let cpu = (after.sched_ns - before.sched_ns) as f64 / 1e9;
+    format!(
+        "[{who}] blocked {:.2} s: cpu {:.6} s ({:.4}% of a core; utime+stime {:.2} s), {} wakeups",
+        wall.as_secs_f64(),
+        cpu,
+        100.0 * cpu / wall.as_secs_f64(),
+        after.ticks_s - before.ticks_s,
+        after.voluntary_switches - before.voluntary_switches,
+    )
+}
+
+// ---------------------------------------------------------------------------
+// through the transport
+// ---------------------------------------------------------------------------
+
+fn parent(layout: &SwarmLayout, rounds: u32, idle: Duration) -> Result<(), Error> {
+    let mut world: IpcTransport = IpcTransport::open(layout, Peer::World, &IpcOptions::default())?;
+    let mut child = spawn_child(layout, false)?;
+    match world.recv(Duration::from_secs(30))? {
+        Some(Incoming::Ctrl(b)) if b == b"ready" => {}
+        other => return Err(format!("child did not come up: {other:?}").into()),
+    }
+    let ping = |world: &mut IpcTransport, i: u32| -> Result<(), Error> {
+        world.send_hot(Peer::Agent(0), &frame(i))?;
+        match world.recv(TIMEOUT)? {
+            Some(Incoming::Hot(f)) if f.step == i => Ok(()),
+            other => Err(format!("round {i}: unexpected {other:?}").into()),
+        }
+    };
+    for i in 0..2000 {
+        ping(&mut world, i)?;
+    }
+    let t0 = Instant::now();
+    for i in 0..rounds {
+        ping(&mut world, i)?;
+    }
+    report("transport", rounds, t0.elapsed());
+
+    // idle: the child blocks in recv for `idle`, then reports; meanwhile we
+    // block in recv waiting for that report
+    world.send_ctrl(Peer::Agent(0), format!("idle {}", idle.as_secs_f64()).as_bytes())?;
+    let before = cpu_now()?;
+    let t0 = Instant::now();
+    let msg = world.recv(idle + TIMEOUT)?;
+    let wall = t0.elapsed();
+    let after = cpu_now()?;
+    match msg {
+        Some(Incoming::Ctrl(b)) => println!("{}", String::from_utf8_lossy(&b)),
+        other => return Err(format!("no idle report: {other:?}").into()),
+    }
+    println!("{}", idle_line("world waiting for it", before, after, wall));
+
+    world.send_ctrl(Peer::Agent(0), b"quit")?;
+    let status = child.wait()?;
+    if !status.success() {
+        return Err(format!("child failed: {status}").into());
+    }
+    Ok(())
+}
+
+fn child(layout: &SwarmLayout) -> Result<(), Error> {
+    let mut agent: IpcTransport = IpcTransport::open(layout, Peer::Agent(0), &IpcOptions::default())?;
+    agent.send_ctrl(Peer::World, b"ready")?;
+    loop {
+        match agent.recv(TIMEOUT)? {
+            Some(Incoming::Hot(f)) => agent.send_hot(Peer::World, &f)?,
+            Some(Incoming::Ctrl(b)) if b == b"quit" => return Ok(()),
+            Some(Incoming::Ctrl(b)) => {
+                let text = String::from_utf8_lossy(&b).to_string();
+                let secs: f64 = text
+                    .strip_prefix("idle ")
+                    .ok_or("unknown command")?
+                    .parse()?;
+                let before = cpu_now()?;
+                let t0 = Instant::now();
+                let got = agent.recv(Duration::from_secs_f64(secs))?;
+                let wall = t0.elapsed();
+                let after = cpu_now()?;
+                if got.is_some() {
+                    return Err("traffic during idle".into());
+                }
+                let line = idle_line("agent in recv", before, after, wall);
+                agent.send_ctrl(Peer::World, line.as_bytes())?;
+            }
+            None => return Err("parent went silent".into()),
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// the same pattern on bare iceoryx2 ports
+// ---------------------------------------------------------------------------
+
+mod raw {
+    use super::*;
+    use iceoryx2::port::listener::Listener;
+    use iceoryx2::port::notifier::Notifier;
+    use iceoryx2::port::publisher::Publisher;
+    use iceoryx2::port::subscriber::Subscriber;
+    use iceoryx2::prelude::*;
+
+    struct End {
+        publisher: Publisher<ipc::Service, HotFrame, ()>,
+        subscriber: Subscriber<ipc::Service, HotFrame, ()>,
+        notifier: Notifier<ipc::Service>,
+        listener: Listener<ipc::Service>,
+        _node: Node<ipc::Service>,
+    }
+
+    fn open(layout: &SwarmLayout, me: &str, other: &str) -> Result<End, Error> {
+        let mut config = iceoryx2::config::Config::default();
+        config.global.prefix = FileName::new(tipc::run_prefix(&layout.run_id).as_bytes())?;
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(me)?)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()?;
+        let pubsub = |to: &str| {
+            node.service_builder(&ServiceName::new(&format!("raw/{to}/hot")).expect("valid name"))
+                .publish_subscribe::<HotFrame>()
+                .enable_safe_overflow(false)
+                .history_size(0)
+                .subscriber_max_buffer_size(4)
+                .max_publishers(2)
+                .max_subscribers(2)
+                .max_nodes(4)
+                .open_or_create()
+        };
+        let event = |to: &str| {
+            node.service_builder(&ServiceName::new(&format!("raw/{to}/wake")).expect("valid name"))
+                .event()
+                .max_notifiers(2)
+                .max_listeners(2)
+                .max_nodes(4)
+                .open_or_create()
+        };
+        let inbox = pubsub(me)?;
+        let wake = event(me)?;
+        let outbox = pubsub(other)?;
+        let other_wake = event(other)?;
+        Ok(End {
+            listener: wake.listener_builder().create()?,
+            subscriber: inbox.subscriber_builder().create()?,
+            publisher: outbox.publisher_builder().create()?,
+            notifier: other_wake.notifier_builder().create()?,
+            _node: node,
+        })
+    }
+
+    impl End {
+        fn send(&self, f: HotFrame) -> Result<(), Error> {
+            if self.publisher.send_copy(f)? == 0 {
+                return Err("no receiver".into());
+            }
+            self.notifier.notify()?;
+            Ok(())
+        }
+
+        fn recv(&self, timeout: Duration) -> Result<Option<HotFrame>, Error> {
+            let start = Instant::now();
+            loop {
+                self.listener.try_wait(|_| {})?;
+                if let Some(s) = self.subscriber.receive()? {
+                    return Ok(Some(*s.payload()));
+                }
+                let remaining = timeout.saturating_sub(start.elapsed());
+                if remaining.is_zero() {
+                    return Ok(None);
+                }
+                self.listener.timed_wait(|_| {}, remaining)?;
+            }
+        }
+    }
+
+    pub fn parent(layout: &SwarmLayout, rounds: u32, idle: Duration) -> Result<(), Error> {
+        let end = open(layout, "world", "agent-0")?;
+        let mut child = spawn_child(layout, true)?;
+        // the child says hello with step u32::MAX
+        match end.recv(Duration::from_secs(30))? {
+            Some(f) if f.step == u32::MAX => {}
+            other => return Err(format!("child did not come up: {other:?}").into()),
+        }
+        let ping = |i: u32| -> Result<(), Error> {
+            end.send(frame(i))?;
+            match end.recv(TIMEOUT)? {
+                Some(f) if f.step == i => Ok(()),
+                other => Err(format!("round {i}: unexpected {other:?}").into()),
+            }
+        };
+        for i in 0..2000 {
+            ping(i)?;
+        }
+        let t0 = Instant::now();
+        for i in 0..rounds {
+            ping(i)?;
+        }
+        report("raw iceoryx2", rounds, t0.elapsed());
+        let before = cpu_now()?;
+        let t0 = Instant::now();
+        let got = end.recv(idle)?;
+        let wall = t0.elapsed();
+        let after = cpu_now()?;
+        if got.is_some() {
+            return Err("traffic during idle".into());
+        }
+        println!("{}", idle_line("raw world in recv", before, after, wall));
+        // quit: kind 0
+        end.send(HotFrame::default())?;
+        let status = child.wait()?;
+        if !status.success() {
+            return Err(format!("child failed: {status}").into());
+        }
+        Ok(())
+    }
+
+    pub fn child(layout: &SwarmLayout) -> Result<(), Error> {
+        let end = open(layout, "agent-0", "world")?;
+        let hello = HotFrame {
+            step: u32::MAX,
+            ..HotFrame::default()
+        };
+        let t0 = Instant::now();
+        // the parent's subscriber exists already, but be patient anyway
+        while end.send(hello).is_err() {
+            if t0.elapsed() > TIMEOUT {
+                return Err("parent not reachable".into());
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        loop {
+            match end.recv(TIMEOUT + Duration::from_secs(60))? {
+                Some(f) if f.kind == 0 => return Ok(()),
+                Some(f) => end.send(f)?,
+                None => return Err("parent went silent".into()),
+            }
+        }
+    }
+}

@@ -1,0 +1,1891 @@
+//! iceoryx2 shared-memory backend (one host, one process per peer).
+//!
+//! # Services
+//!
+//! All services of a run live in their own iceoryx2 namespace: the config's
+//! `global.prefix` is derived from [`SwarmLayout::run_id`] (see [`run_prefix`]),
+//! so two runs (or two parallel tests) never see each other. Every peer `P`
+//! (`world`, `coordinator`, `agent-<i>`) owns an inbox made of three services:
+//!
+//! | service          | pattern                               | purpose                  |
+//! |------------------|---------------------------------------|--------------------------|
+//! | `swarm/P/hot`    | pub-sub, `HotFrame`, header `MsgHeader` | hot path frames        |
+//! | `swarm/P/ctrl`   | pub-sub, `[u8]`, header `MsgHeader`   | control, ≤ max_ctrl_bytes |
+//! | `swarm/P/wake`   | event                                 | "you have mail"          |
+//!
+//! plus, for the world's broadcast, `swarm/state` (pub-sub `[u8]`) and
+//! `swarm/state/wake` (event). A sender publishes the sample, then notifies the
+//! receiver's wake service; the receiver blocks on its listener (no spinning),
+//! and after every wake drains the pending events and then both subscribers.
+//!
+//! # Limits
+//!
+//! Limits are derived from the layout only (see [`InboxLimits`]) and every
+//! process opens every service with `open_or_create` and the *same explicit*
+//! settings. (Opening an existing service treats the settings as minimums and
+//! the creator's values win; since all values are identical, whoever creates
+//! first makes no difference.) With `s` = number of senders to the inbox
+//! (`agents + 1` for world and coordinator, `2` for an agent):
+//! hot buffer `s + 16`, ctrl buffer `2s + 16`, history 0, publishers `s + 2`,
+//! subscribers 2 (owner + one spare for a restarted owner), nodes `s + 4`,
+//! notifiers `s + 2`, listeners 2.
+//!
+//! # Buffer-full policy
+//!
+//! Safe overflow is **disabled** on inbox services: nothing is ever overwritten.
+//! A sender that finds the receiver's buffer full waits (iceoryx2 backpressure
+//! with an adaptive yield/sleep wait) for up to [`IpcOptions::send_timeout`]; if
+//! there is still no room the message is not delivered and the send fails with
+//! [`TransportError::ReceiverFull`]. The state broadcast is the opposite: safe
+//! overflow enabled, observers lose the oldest states, the world never waits.
+//!
+//! # Ordering
+//!
+//! Messages from one sender are delivered in the order they were sent, across
+//! both kinds (each message carries a per sender→receiver sequence number in its
+//! user header, the receiver restores the order after draining both
+//! subscribers). There is no order between different senders.
+//!
+//! # Threads
+//!
+//! `IpcTransport<ipc::Service>` (the default) is `!Send`: iceoryx2's `ipc`
+//! ports use a single-threaded reference count. Keep it on the thread that
+//! opened it. [`IpcTransportThreadsafe`] (`ipc_threadsafe::Service`, mutex
+//! protected ports) is `Send` and talks to the same services, e.g. for a tokio
+//! based process that needs to move the endpoint into `spawn_blocking`.
+//!
+//! # Files
+//!
+//! iceoryx2 0.10 keeps its files in two places, every name beginning with the
+//! run prefix: `/dev/shm/<prefix>*` (POSIX shared memory: data segments,
+//! dynamic service configs, connections, node management) and
+//! `/tmp/iceoryx2/**/<prefix>*` (static service configs under `services/`,
+//! node monitors, details and tags under `nodes/`, unix datagram sockets for
+//! events). When every endpoint of a run is dropped iceoryx2 removes all of
+//! them; [`remove_run_resources`] deletes whatever a crashed run left behind.
+
+use std::collections::{HashMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use iceoryx2::config::Config;
+use iceoryx2::node::{NodeView, NodeWaitFailure};
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo, SendError};
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::event::{EventCreateError, EventOpenError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeCreateError, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+
+use super::{
+    HotFrame, Incoming, Peer, StateBroadcast, StateObserver, SwarmLayout, Transport,
+    TransportError,
+};
+
+/// The thread-safe variant of the iceoryx2 backend (`Send`).
+pub type IpcTransportThreadsafe = IpcTransport<ipc_threadsafe::Service>;
+
+/// Event id a sender notifies after each message.
+const EVENT_MAIL: usize = 1;
+/// Greatest event id used (services are created with this maximum).
+const EVENT_ID_MAX: usize = 7;
+/// Spare publisher/notifier slots per inbox (restarted senders whose dead
+/// predecessor was not cleaned up yet).
+const SPARE_SENDERS: usize = 2;
+/// Subscribers/listeners per inbox: the owner plus one spare.
+const INBOX_RECEIVERS: usize = 2;
+/// Extra node slots per inbox service (owner, spares, tools).
+const SPARE_NODES: usize = 4;
+/// Borrowed samples per subscriber; we copy out and release at once.
+const BORROWED_SAMPLES: usize = 2;
+/// Loans per publisher; we loan one sample at a time.
+const LOANED_SAMPLES: usize = 2;
+/// First size of a control sample; grows by powers of two up to max_ctrl_bytes.
+const INITIAL_CTRL_SLICE: usize = 4096;
+
+/// With `HandleTerminationRequests`, the longest a blocked `recv` goes
+/// without checking for a caught SIGINT/SIGTERM.
+const TERMINATION_POLL: Duration = Duration::from_millis(100);
+
+/// Buffer of a state watcher's subscriber (older states are overwritten).
+pub const STATE_BUFFER_SIZE: usize = 4;
+/// Maximum number of simultaneous state watchers per run.
+pub const STATE_MAX_WATCHERS: usize = 16;
+
+/// Hot-frame buffer of an inbox with `senders` senders: one outstanding frame
+/// per sender plus slack for control-driven bursts.
+pub fn hot_buffer_size(senders: usize) -> usize {
+    senders + 16
+}
+
+/// Control buffer of an inbox with `senders` senders.
+pub fn ctrl_buffer_size(senders: usize) -> usize {
+    2 * senders + 16
+}
+
+/// Options of the iceoryx2 backend. Must not influence service settings, so
+/// processes may differ in them.
+#[derive(Clone, Debug)]
+pub struct IpcOptions {
+    /// Signal handling of the endpoint's iceoryx2 node. Default `Disabled`:
+    /// iceoryx2 installs no handler and SIGINT/SIGTERM keep their default or
+    /// application (e.g. tokio) disposition; the coordinator handles signals
+    /// itself. `HandleTerminationRequests`: iceoryx2's capture handlers for
+    /// SIGINT/SIGTERM (and other non-fatal signals) are installed when the
+    /// endpoint opens, the process is no longer terminated by them, and a
+    /// blocked [`Transport::recv`] returns
+    /// [`TransportError::TerminationRequested`] instead (within 100 ms: in
+    /// that mode recv waits in slices of at most 100 ms, since the signal may
+    /// be delivered to another thread).
+    pub signal_handling: SignalHandlingMode,
+    /// Let iceoryx2 scan for and remove dead nodes whenever a node is created
+    /// or destroyed and whenever a service is opened. Default `false`: many
+    /// processes doing that at once raced in iceoryx2 (upstream issues 1578,
+    /// 1880); the coordinator calls [`cleanup_dead_nodes`] once instead.
+    pub auto_cleanup_dead_nodes: bool,
+    /// How long a send waits for room in a full inbox before failing with
+    /// [`TransportError::ReceiverFull`].
+    pub send_timeout: Duration,
+    /// How long opening retries transient iceoryx2 failures (another process
+    /// is creating or removing the same service right now).
+    pub open_timeout: Duration,
+}
+
+impl Default for IpcOptions {
+    fn default() -> Self {
+        Self {
+            signal_handling: SignalHandlingMode::Disabled,
+            auto_cleanup_dead_nodes: false,
+            send_timeout: Duration::from_secs(1),
+            open_timeout: Duration::from_secs(5),
+        }
+    }
+}
+
+/// Prefix of every iceoryx2 resource of the run `run_id`: `rl-<id>_`, where
+/// `<id>` keeps `[A-Za-z0-9]` and maps everything else to `-` (plus a hash of
+/// the original when that changed something or it was long). Since `<id>`
+/// never contains `_`, the prefix of one run is never a prefix of another's.
+pub fn run_prefix(run_id: &str) -> String {
+    let mut id: String = run_id
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+        .collect();
+    if id != run_id || id.len() > 48 {
+        id.truncate(40);
+        id.push_str(&format!("-{:016x}", fnv1a(run_id.as_bytes())));
+    }
+    format!("rl-{id}_")
+}
+
+fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// The iceoryx2 config of a run: iceoryx2 defaults (deliberately *not* the
+/// global config, which depends on config files and the working directory),
+/// the run's prefix, and the dead-node cleanup switches.
+pub fn run_config(layout: &SwarmLayout, options: &IpcOptions) -> Result<Config, TransportError> {
+    let mut config = Config::default();
+    let prefix = run_prefix(&layout.run_id);
+    config.global.prefix = FileName::new(prefix.as_bytes())
+        .map_err(|e| TransportError::InvalidLayout(format!("run prefix {prefix:?}: {e:?}")))?;
+    let auto = options.auto_cleanup_dead_nodes;
+    config.global.node.cleanup_dead_nodes_on_creation = auto;
+    config.global.node.cleanup_dead_nodes_on_destruction = auto;
+    config.global.service.cleanup_dead_nodes_on_open = auto;
+    Ok(config)
+}
+
+/// Per-sender→receiver ordering information carried by every inbox message.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("rlswarm::MsgHeader.v1")]
+pub struct MsgHeader {
+    /// [`peer_code`] of the sender.
+    pub sender: u32,
+    pub reserved: u32,
+    /// Sequence number of the message on the sender→receiver pair, shared by
+    /// hot and control messages; incremented only on successful delivery.
+    pub seq: u64,
+}
+
+fn peer_code(p: Peer) -> u32 {
+    match p {
+        Peer::World => u32::MAX,
+        Peer::Coordinator => u32::MAX - 1,
+        Peer::Agent(i) => i,
+    }
+}
+
+/// Service limits of one peer's inbox, derived from the layout only.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct InboxLimits {
+    pub senders: usize,
+    pub hot_buffer: usize,
+    pub ctrl_buffer: usize,
+    pub max_publishers: usize,
+    pub max_subscribers: usize,
+    pub max_nodes: usize,
+    pub max_notifiers: usize,
+    pub max_listeners: usize,
+}
+
+impl InboxLimits {
+    pub fn of(layout: &SwarmLayout, owner: Peer) -> Self {
+        let senders = layout.senders_to(owner).len();
+        Self {
+            senders,
+            hot_buffer: hot_buffer_size(senders),
+            ctrl_buffer: ctrl_buffer_size(senders),
+            max_publishers: senders + SPARE_SENDERS,
+            max_subscribers: INBOX_RECEIVERS,
+            max_nodes: senders + SPARE_NODES,
+            max_notifiers: senders + SPARE_SENDERS,
+            max_listeners: INBOX_RECEIVERS,
+        }
+    }
+}
+
+/// Service names of `owner`'s inbox: (hot, ctrl, wake).
+pub fn inbox_service_names(owner: Peer) -> (String, String, String) {
+    (
+        format!("swarm/{owner}/hot"),
+        format!("swarm/{owner}/ctrl"),
+        format!("swarm/{owner}/wake"),
+    )
+}
+
+pub const STATE_SERVICE: &str = "swarm/state";
+pub const STATE_WAKE_SERVICE: &str = "swarm/state/wake";
+
+fn state_nodes() -> usize {
+    STATE_MAX_WATCHERS + 4
+}
+
+// ---------------------------------------------------------------------------
+// opening services (race-free: open_or_create, identical settings, retries)
+// ---------------------------------------------------------------------------
+
+fn service_name(name: &str) -> Result<ServiceName, TransportError> {
+    ServiceName::new(name).map_err(|e| TransportError::ServiceOpen {
+        service: name.into(),
+        reason: format!("invalid service name: {e:?}"),
+    })
+}
+
+/// Retries `f` on transient failures until `deadline`.
+fn retry<T, E: std::fmt::Debug>(
+    service: &str,
+    deadline: Instant,
+    transient: impl Fn(&E) -> bool,
+    mut f: impl FnMut() -> Result<T, E>,
+) -> Result<T, TransportError> {
+    let mut backoff = Duration::from_micros(200);
+    loop {
+        match f() {
+            Ok(v) => return Ok(v),
+            Err(e) if transient(&e) && Instant::now() < deadline => {
+                tracing::debug!(service, error = ?e, "transient service open failure, retrying");
+                std::thread::sleep(backoff);
+                backoff = (backoff * 2).min(Duration::from_millis(50));
+            }
+            Err(e) => {
+                return Err(TransportError::ServiceOpen {
+                    service: service.into(),
+                    reason: format!("{e:?}"),
+                })
+            }
+        }
+    }
+}
+
+fn pubsub_transient(e: &PublishSubscribeOpenOrCreateError) -> bool {
+    use PublishSubscribeCreateError as C;
+    use PublishSubscribeOpenError as O;
+    match e {
+        PublishSubscribeOpenOrCreateError::SystemInFlux => true,
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(o) => matches!(
+            o,
+            O::Interrupt
+                | O::DoesNotExist
+                | O::ServiceInCorruptedState
+                | O::HangsInCreation
+                | O::IsMarkedForDestruction
+                | O::InternalFailure
+        ),
+        PublishSubscribeOpenOrCreateError::PublishSubscribeCreateError(c) => matches!(
+            c,
+            C::Interrupt
+                | C::ServiceInCorruptedState
+                | C::AlreadyExists
+                | C::IsBeingCreatedByAnotherInstance
+                | C::HangsInCreation
+                | C::InternalFailure
+        ),
+    }
+}
+
+fn event_transient(e: &EventOpenOrCreateError) -> bool {
+    use EventCreateError as C;
+    use EventOpenError as O;
+    match e {
+        EventOpenOrCreateError::SystemInFlux => true,
+        EventOpenOrCreateError::EventOpenError(o) => matches!(
+            o,
+            O::Interrupt
+                | O::DoesNotExist
+                | O::ServiceInCorruptedState
+                | O::HangsInCreation
+                | O::IsMarkedForDestruction
+                | O::InternalFailure
+        ),
+        EventOpenOrCreateError::EventCreateError(c) => matches!(
+            c,
+            C::Interrupt
+                | C::ServiceInCorruptedState
+                | C::AlreadyExists
+                | C::IsBeingCreatedByAnotherInstance
+                | C::InternalFailure
+        ),
+    }
+}
+
+type HotService<S> = PubSubFactory<S, HotFrame, MsgHeader>;
+type CtrlService<S> = PubSubFactory<S, [u8], MsgHeader>;
+type StateService<S> = PubSubFactory<S, [u8], ()>;
+
+struct InboxServices<S: Service> {
+    hot: HotService<S>,
+    ctrl: CtrlService<S>,
+    wake: EventFactory<S>,
+}
+
+fn open_inbox_services<S: Service>(
+    node: &Node<S>,
+    layout: &SwarmLayout,
+    owner: Peer,
+    deadline: Instant,
+) -> Result<InboxServices<S>, TransportError> {
+    let lim = InboxLimits::of(layout, owner);
+    let (hot_n, ctrl_n, wake_n) = inbox_service_names(owner);
+
+    let name = service_name(&hot_n)?;
+    let hot = retry(&hot_n, deadline, pubsub_transient, || {
+        node.service_builder(&name)
+            .publish_subscribe::<HotFrame>()
+            .user_header::<MsgHeader>()
+            .enable_safe_overflow(false)
+            .history_size(0)
+            .subscriber_max_buffer_size(lim.hot_buffer)
+            .subscriber_max_borrowed_samples(BORROWED_SAMPLES)
+            .max_publishers(lim.max_publishers)
+            .max_subscribers(lim.max_subscribers)
+            .max_nodes(lim.max_nodes)
+            .open_or_create()
+    })?;
+
+    let name = service_name(&ctrl_n)?;
+    let ctrl = retry(&ctrl_n, deadline, pubsub_transient, || {
+        node.service_builder(&name)
+            .publish_subscribe::<[u8]>()
+            .user_header::<MsgHeader>()
+            .enable_safe_overflow(false)
+            .history_size(0)
+            .subscriber_max_buffer_size(lim.ctrl_buffer)
+            .subscriber_max_borrowed_samples(BORROWED_SAMPLES)
+            .max_publishers(lim.max_publishers)
+            .max_subscribers(lim.max_subscribers)
+            .max_nodes(lim.max_nodes)
+            .open_or_create()
+    })?;
+
+    let name = service_name(&wake_n)?;
+    let wake = retry(&wake_n, deadline, event_transient, || {
+        node.service_builder(&name)
+            .event()
+            .max_notifiers(lim.max_notifiers)
+            .max_listeners(lim.max_listeners)
+            .max_nodes(lim.max_nodes)
+            .event_id_max_value(EVENT_ID_MAX)
+            .disable_notifier_created_event()
+            .disable_notifier_dropped_event()
+            .disable_notifier_dead_event()
+            .disable_deadline()
+            .open_or_create()
+    })?;
+    Ok(InboxServices { hot, ctrl, wake })
+}
+
+fn open_state_services<S: Service>(
+    node: &Node<S>,
+    deadline: Instant,
+) -> Result<(StateService<S>, EventFactory<S>), TransportError> {
+    let name = service_name(STATE_SERVICE)?;
+    let state = retry(STATE_SERVICE, deadline, pubsub_transient, || {
+        node.service_builder(&name)
+            .publish_subscribe::<[u8]>()
+            .enable_safe_overflow(true)
+            .history_size(1)
+            .subscriber_max_buffer_size(STATE_BUFFER_SIZE)
+            .subscriber_max_borrowed_samples(BORROWED_SAMPLES)
+            .max_publishers(1 + SPARE_SENDERS)
+            .max_subscribers(STATE_MAX_WATCHERS)
+            .max_nodes(state_nodes())
+            .open_or_create()
+    })?;
+    let name = service_name(STATE_WAKE_SERVICE)?;
+    let wake = retry(STATE_WAKE_SERVICE, deadline, event_transient, || {
+        node.service_builder(&name)
+            .event()
+            .max_notifiers(1 + SPARE_SENDERS)
+            .max_listeners(STATE_MAX_WATCHERS)
+            .max_nodes(state_nodes())
+            .event_id_max_value(EVENT_ID_MAX)
+            .disable_notifier_created_event()
+            .disable_notifier_dropped_event()
+            .disable_notifier_dead_event()
+            .disable_deadline()
+            .open_or_create()
+    })?;
+    Ok((state, wake))
+}
+
+fn create_node<S: Service>(
+    name: &str,
+    config: &Config,
+    options: &IpcOptions,
+) -> Result<Node<S>, TransportError> {
+    let node_name = NodeName::new(name).map_err(|e| TransportError::NodeCreation {
+        node: name.into(),
+        reason: format!("invalid node name: {e:?}"),
+    })?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(config)
+        .signal_handling_mode(options.signal_handling)
+        .create::<S>()
+        .map_err(|e| TransportError::NodeCreation {
+            node: name.into(),
+            reason: format!("{e:?}"),
+        })
+}
+
+fn port_err(service: &str, port: &'static str, e: impl std::fmt::Debug) -> TransportError {
+    TransportError::PortCreation {
+        service: service.into(),
+        port,
+        reason: format!("{e:?}"),
+    }
+}
+
+fn backpressure_handler(bound: Duration) -> impl Fn(&BackpressureInfo) -> BackpressureAction {
+    move |info: &BackpressureInfo| {
+        if info.elapsed_time < bound {
+            BackpressureAction::Retry
+        } else {
+            BackpressureAction::DiscardDataAndFail
+        }
+    }
+}
+
+fn wait_err(e: impl std::fmt::Debug) -> TransportError {
+    TransportError::Wait {
+        reason: format!("{e:?}"),
+    }
+}
+
+// ---------------------------------------------------------------------------
+// the endpoint
+// ---------------------------------------------------------------------------
+
+struct Outbox<S: Service> {
+    hot: Publisher<S, HotFrame, MsgHeader>,
+    ctrl: Publisher<S, [u8], MsgHeader>,
+    notifier: Notifier<S>,
+    services: InboxServices<S>,
+    next_seq: u64,
+    delivered: bool,
+}
+
+struct StateOutbox<S: Service> {
+    publisher: Publisher<S, [u8], ()>,
+    notifier: Notifier<S>,
+    _service: StateService<S>,
+    _wake: EventFactory<S>,
+}
+
+#[derive(Default)]
+struct Reorder {
+    /// Next expected sequence number per sender code.
+    expected: HashMap<u32, u64>,
+}
+
+/// One participant's endpoint on the iceoryx2 backend. See the module docs.
+///
+/// `IpcTransport` (default `S = ipc::Service`) is `!Send`.
+pub struct IpcTransport<S: Service = ipc::Service> {
+    me: Peer,
+    layout: SwarmLayout,
+    send_timeout: Duration,
+    queue: VecDeque<Incoming>,
+    reorder: Reorder,
+    listener: Listener<S>,
+    hot_sub: Subscriber<S, HotFrame, MsgHeader>,
+    ctrl_sub: Subscriber<S, [u8], MsgHeader>,
+    outboxes: HashMap<Peer, Outbox<S>>,
+    state: Option<StateOutbox<S>>,
+    _inbox: InboxServices<S>,
+    // dropped last
+    node: Node<S>,
+}
+
+impl<S: Service> std::fmt::Debug for IpcTransport<S> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("IpcTransport")
+            .field("me", &self.me)
+            .field("run_id", &self.layout.run_id)
+            .field("queued", &self.queue.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl<S: Service> IpcTransport<S> {
+    /// Opens `me`'s inbox and outboxes to every peer `me` talks to (eagerly, so
+    /// that all shared memory is set up and every failure surfaces here).
+    /// Safe to call from all processes of a run at the same time.
+    pub fn open(
+        layout: &SwarmLayout,
+        me: Peer,
+        options: &IpcOptions,
+    ) -> Result<Self, TransportError> {
+        layout.validate()?;
+        if !layout.contains(me) {
+            return Err(TransportError::UnknownPeer { peer: me });
+        }
+        let config = run_config(layout, options)?;
+        Self::open_inner(layout, me, options, &config)
+    }
+
+    fn open_inner(
+        layout: &SwarmLayout,
+        me: Peer,
+        options: &IpcOptions,
+        config: &Config,
+    ) -> Result<Self, TransportError> {
+        let deadline = Instant::now() + options.open_timeout;
+        let node = create_node::<S>(&me.name(), config, options)?;
+        if options.signal_handling == SignalHandlingMode::HandleTerminationRequests {
+            // iceoryx2 installs its capture handlers lazily, on the first
+            // termination check: do it now, not in the middle of a run.
+            if let Err(NodeWaitFailure::TerminationRequest) = node.wait(Duration::ZERO) {
+                return Err(TransportError::TerminationRequested);
+            }
+        }
+
+        let inbox = open_inbox_services(&node, layout, me, deadline)?;
+        let (hot_n, ctrl_n, wake_n) = inbox_service_names(me);
+        // Listener first: once a sender sees our subscribers, its
+        // notifications must reach us.
+        let listener = inbox
+            .wake
+            .listener_builder()
+            .create()
+            .map_err(|e| port_err(&wake_n, "listener", e))?;
+        let hot_sub = inbox
+            .hot
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port_err(&hot_n, "subscriber", e))?;
+        let ctrl_sub = inbox
+            .ctrl
+            .subscriber_builder()
+            .create()
+            .map_err(|e| port_err(&ctrl_n, "subscriber", e))?;
+
+        let mut outboxes = HashMap::new();
+        for to in layout.destinations(me) {
+            let services = open_inbox_services(&node, layout, to, deadline)?;
+            let (hot_n, ctrl_n, wake_n) = inbox_service_names(to);
+            let hot = services
+                .hot
+                .publisher_builder()
+                .max_loaned_samples(LOANED_SAMPLES)
+                .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+                .set_backpressure_handler(backpressure_handler(options.send_timeout))
+                .create()
+                .map_err(|e| port_err(&hot_n, "publisher", e))?;
+            let initial = layout.max_ctrl_bytes.min(INITIAL_CTRL_SLICE);
+            let ctrl = services
+                .ctrl
+                .publisher_builder()
+                .max_loaned_samples(LOANED_SAMPLES)
+                .initial_max_slice_len(initial)
+                .allocation_strategy(if layout.max_ctrl_bytes > initial {
+                    AllocationStrategy::PowerOfTwo
+                } else {
+                    AllocationStrategy::Static
+                })
+                .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+                .set_backpressure_handler(backpressure_handler(options.send_timeout))
+                .create()
+                .map_err(|e| port_err(&ctrl_n, "publisher", e))?;
+            let notifier = services
+                .wake
+                .notifier_builder()
+                .default_event_id(EventId::new(EVENT_MAIL))
+                .create()
+                .map_err(|e| port_err(&wake_n, "notifier", e))?;
+            outboxes.insert(
+                to,
+                Outbox {
+                    hot,
+                    ctrl,
+                    notifier,
+                    services,
+                    next_seq: 0,
+                    delivered: false,
+                },
+            );
+        }
+
+        let state = if me == Peer::World {
+            let (service, wake) = open_state_services(&node, deadline)?;
+            let initial = layout.max_ctrl_bytes.min(INITIAL_CTRL_SLICE);
+            let publisher = service
+                .publisher_builder()
+                .max_loaned_samples(LOANED_SAMPLES)
+                .initial_max_slice_len(initial)
+                .allocation_strategy(if layout.max_ctrl_bytes > initial {
+                    AllocationStrategy::PowerOfTwo
+                } else {
+                    AllocationStrategy::Static
+                })
+                .backpressure_strategy(BackpressureStrategy::DiscardData)
+                .create()
+                .map_err(|e| port_err(STATE_SERVICE, "publisher", e))?;
+            let notifier = wake
+                .notifier_builder()
+                .default_event_id(EventId::new(EVENT_MAIL))
+                .create()
+                .map_err(|e| port_err(STATE_WAKE_SERVICE, "notifier", e))?;
+            Some(StateOutbox {
+                publisher,
+                notifier,
+                _service: service,
+                _wake: wake,
+            })
+        } else {
+            None
+        };
+
+        tracing::debug!(peer = %me, run = %layout.run_id, "ipc transport open");
+        Ok(Self {
+            me,
+            layout: layout.clone(),
+            send_timeout: options.send_timeout,
+            queue: VecDeque::new(),
+            reorder: Reorder::default(),
+            listener,
+            hot_sub,
+            ctrl_sub,
+            outboxes,
+            state,
+            _inbox: inbox,
+            node,
+        })
+    }
+
+    pub fn layout(&self) -> &SwarmLayout {
+        &self.layout
+    }
+
+    /// The iceoryx2 config this endpoint uses (the run's namespace).
+    pub fn config(&self) -> &Config {
+        self.node.config()
+    }
+
+    fn outbox(&mut self, to: Peer) -> Result<&mut Outbox<S>, TransportError> {
+        self.layout.check_route(self.me, to)?;
+        self.outboxes
+            .get_mut(&to)
+            .ok_or(TransportError::UnknownPeer { peer: to })
+    }
+
+    fn map_send_err(to: Peer, waited: Duration, e: SendError) -> TransportError {
+        match e {
+            SendError::UnableToDeliver => TransportError::ReceiverFull { to, waited },
+            e => TransportError::Send {
+                to,
+                reason: format!("{e:?}"),
+            },
+        }
+    }
+
+    /// Sends one message to `to` with `attempt` (loan, write, send; returns
+    /// the number of recipients) and does the bookkeeping.
+    ///
+    /// A send reaching nobody although the peer's subscribers exist means the
+    /// peer opened its inbox but has not received yet (its subscriber did not
+    /// connect to us) and the buffer is already full: iceoryx2 then drops the
+    /// sample instead of applying backpressure. We retry (waking the peer) for
+    /// up to `send_timeout`, like a full buffer, then report `ReceiverFull`.
+    fn send_with(
+        &mut self,
+        to: Peer,
+        mut attempt: impl FnMut(&mut Outbox<S>, MsgHeader) -> Result<usize, TransportError>,
+    ) -> Result<(), TransportError> {
+        let sender = peer_code(self.me);
+        let timeout = self.send_timeout;
+        let ob = self.outbox(to)?;
+        let start = Instant::now();
+        let mut nap = Duration::from_micros(50);
+        loop {
+            let header = MsgHeader {
+                sender,
+                reserved: 0,
+                seq: ob.next_seq,
+            };
+            let recipients = attempt(ob, header)?;
+            if recipients > 0 {
+                ob.delivered = true;
+                ob.next_seq += 1;
+                return ob.notifier.notify().map(|_| ()).map_err(|e| TransportError::Send {
+                    to,
+                    reason: format!("notify failed: {e:?}"),
+                });
+            }
+            let receiver_exists = ob.services.hot.dynamic_config().number_of_subscribers() > 0
+                && ob.services.ctrl.dynamic_config().number_of_subscribers() > 0;
+            if !receiver_exists {
+                return Err(if ob.delivered {
+                    TransportError::PeerGone { peer: to }
+                } else {
+                    TransportError::NotConnected { to }
+                });
+            }
+            let waited = start.elapsed();
+            if waited >= timeout {
+                return Err(TransportError::ReceiverFull { to, waited });
+            }
+            let _ = ob.notifier.notify();
+            std::thread::sleep(nap.min(timeout - waited));
+            nap = (nap * 2).min(Duration::from_millis(5));
+        }
+    }
+
+    /// Whether `peer`'s endpoint is currently open (its inbox subscribers and
+    /// listener exist). Cheap: reads the services' dynamic configs.
+    pub fn peer_connected(&self, peer: Peer) -> Result<bool, TransportError> {
+        let ob = self
+            .outboxes
+            .get(&peer)
+            .ok_or(TransportError::NotRoutable { from: self.me, to: peer })?;
+        Ok(ob.services.hot.dynamic_config().number_of_subscribers() > 0
+            && ob.services.ctrl.dynamic_config().number_of_subscribers() > 0
+            && ob.services.wake.dynamic_config().number_of_listeners() > 0)
+    }
+
+    /// Whether a live iceoryx2 node named after `peer` exists in this run
+    /// (false if it never started, exited, or was killed).
+    pub fn peer_alive(&self, peer: Peer) -> Result<bool, TransportError> {
+        let name = peer.name();
+        Ok(list_nodes_with::<S>(self.node.config())?
+            .iter()
+            .any(|n| n.name == name && n.state == NodeLiveness::Alive))
+    }
+
+    /// Copies everything delivered so far out of both subscribers (releasing
+    /// the shared-memory samples at once) into the local queue, restoring
+    /// per-sender order.
+    fn drain(&mut self) -> Result<(), TransportError> {
+        let mut batch: Vec<(MsgHeader, Incoming)> = Vec::new();
+        self.drain_subscribers(&mut batch)?;
+        if batch.is_empty() {
+            return Ok(());
+        }
+        // A gap in a sender's sequence means a message it sent earlier (on the
+        // other subscriber) is already delivered but was not visible when we
+        // drained that subscriber: drain once more to pick it up.
+        if self.has_gap(&batch) {
+            self.drain_subscribers(&mut batch)?;
+        }
+        self.order_batch(&mut batch);
+        for (h, m) in batch {
+            self.reorder.expected.insert(h.sender, h.seq.wrapping_add(1));
+            self.queue.push_back(m);
+        }
+        Ok(())
+    }
+
+    fn drain_subscribers(
+        &self,
+        batch: &mut Vec<(MsgHeader, Incoming)>,
+    ) -> Result<(), TransportError> {
+        loop {
+            match self.hot_sub.receive() {
+                Ok(Some(s)) => batch.push((*s.user_header(), Incoming::Hot(*s.payload()))),
+                Ok(None) => break,
+                Err(e) => {
+                    return Err(TransportError::Receive {
+                        service: inbox_service_names(self.me).0,
+                        reason: format!("{e:?}"),
+                    })
+                }
+            }
+        }
+        loop {
+            match self.ctrl_sub.receive() {
+                Ok(Some(s)) => {
+                    batch.push((*s.user_header(), Incoming::Ctrl(s.payload().to_vec())))
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    return Err(TransportError::Receive {
+                        service: inbox_service_names(self.me).1,
+                        reason: format!("{e:?}"),
+                    })
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn has_gap(&self, batch: &[(MsgHeader, Incoming)]) -> bool {
+        let mut min_seq: HashMap<u32, u64> = HashMap::new();
+        for (h, _) in batch {
+            let e = min_seq.entry(h.sender).or_insert(h.seq);
+            *e = (*e).min(h.seq);
+        }
+        min_seq.iter().any(|(sender, seq)| {
+            let expected = self.reorder.expected.get(sender).copied().unwrap_or(0);
+            *seq > expected
+        })
+    }
+
+    /// Sorts each sender's messages by sequence number, keeping the slots the
+    /// senders occupy in the batch (so interleaving between senders stays as
+    /// drained).
+    fn order_batch(&self, batch: &mut [(MsgHeader, Incoming)]) {
+        if batch.len() < 2 {
+            return;
+        }
+        let mut slots: HashMap<u32, Vec<usize>> = HashMap::new();
+        for (i, (h, _)) in batch.iter().enumerate() {
+            slots.entry(h.sender).or_default().push(i);
+        }
+        for idx in slots.values() {
+            if idx.len() < 2 || idx.windows(2).all(|w| batch[w[0]].0.seq <= batch[w[1]].0.seq) {
+                continue;
+            }
+            let mut items: Vec<(MsgHeader, Incoming)> = idx
+                .iter()
+                .map(|&i| {
+                    std::mem::replace(&mut batch[i], (MsgHeader::default(), Incoming::Ctrl(Vec::new())))
+                })
+                .collect();
+            items.sort_by_key(|(h, _)| h.seq);
+            for (&slot, item) in idx.iter().zip(items) {
+                batch[slot] = item;
+            }
+        }
+    }
+
+    fn check_termination(&self) -> Result<(), TransportError> {
+        match self.node.wait(Duration::ZERO) {
+            Err(NodeWaitFailure::TerminationRequest) => Err(TransportError::TerminationRequested),
+            _ => Ok(()),
+        }
+    }
+
+    /// Consumes pending wake-up events without blocking.
+    fn consume_wakeups(&self) -> Result<(), TransportError> {
+        match self.listener.try_wait(|_| {}) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(wait_err(e)),
+        }
+    }
+
+    /// Waits (polling the services' dynamic configs every few milliseconds)
+    /// until `peer`'s endpoint is open, at most `timeout`. For start-up: a
+    /// message sent before the receiver opened its inbox is refused with
+    /// [`TransportError::NotConnected`].
+    pub fn wait_connected(&mut self, peer: Peer, timeout: Duration) -> Result<bool, TransportError> {
+        let deadline = Instant::now() + timeout;
+        let mut nap = Duration::from_micros(500);
+        loop {
+            if self.peer_connected(peer)? {
+                return Ok(true);
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(false);
+            }
+            std::thread::sleep(nap.min(deadline - now));
+            nap = (nap * 2).min(Duration::from_millis(20));
+        }
+    }
+}
+
+impl<S: Service> Transport for IpcTransport<S> {
+    fn me(&self) -> Peer {
+        self.me
+    }
+
+    fn send_hot(&mut self, to: Peer, frame: &HotFrame) -> Result<(), TransportError> {
+        let waited = self.send_timeout;
+        self.send_with(to, |ob, header| {
+            let mut sample = ob.hot.loan_uninit().map_err(|e| TransportError::Send {
+                to,
+                reason: format!("loan failed: {e:?}"),
+            })?;
+            *sample.user_header_mut() = header;
+            sample
+                .write_payload(*frame)
+                .send()
+                .map_err(|e| Self::map_send_err(to, waited, e))
+        })
+    }
+
+    fn send_ctrl(&mut self, to: Peer, bytes: &[u8]) -> Result<(), TransportError> {
+        let max = self.layout.max_ctrl_bytes;
+        if bytes.len() > max {
+            return Err(TransportError::MessageTooLarge {
+                len: bytes.len(),
+                max,
+            });
+        }
+        let waited = self.send_timeout;
+        self.send_with(to, |ob, header| {
+            let mut sample =
+                ob.ctrl
+                    .loan_slice_uninit(bytes.len())
+                    .map_err(|e| TransportError::Send {
+                        to,
+                        reason: format!("loan of {} bytes failed: {e:?}", bytes.len()),
+                    })?;
+            *sample.user_header_mut() = header;
+            sample
+                .write_from_slice(bytes)
+                .send()
+                .map_err(|e| Self::map_send_err(to, waited, e))
+        })
+    }
+
+    fn try_recv(&mut self) -> Result<Option<Incoming>, TransportError> {
+        if let Some(m) = self.queue.pop_front() {
+            return Ok(Some(m));
+        }
+        if let Some(st) = &self.state {
+            // Hands the newest state to watchers that connected since the last
+            // publish (history), without waiting for the next publish.
+            if let Err(e) = st.publisher.update_connections() {
+                tracing::debug!(error = ?e, "state publisher could not connect to every watcher");
+            }
+        }
+        self.consume_wakeups()?;
+        self.drain()?;
+        Ok(self.queue.pop_front())
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError> {
+        let start = Instant::now();
+        loop {
+            // Events first, then the subscribers: a message arriving after the
+            // drain leaves a pending event, so the wait below returns at once.
+            if let Some(m) = self.try_recv()? {
+                return Ok(Some(m));
+            }
+            let remaining = timeout.saturating_sub(start.elapsed());
+            if remaining.is_zero() {
+                return Ok(None);
+            }
+            let handle_signals = self.node.signal_handling_mode()
+                == SignalHandlingMode::HandleTerminationRequests;
+            let slice = if handle_signals {
+                // The signal may hit another thread and not interrupt this
+                // wait: look at the termination flag at least this often.
+                remaining.min(TERMINATION_POLL)
+            } else {
+                remaining
+            };
+            match self.listener.timed_wait(|_| {}, slice) {
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => return Err(wait_err(e)),
+            }
+            if handle_signals {
+                self.check_termination()?;
+            }
+        }
+    }
+}
+
+impl<S: Service> StateBroadcast for IpcTransport<S> {
+    fn publish_state(&mut self, bytes: &[u8]) -> Result<(), TransportError> {
+        let max = self.layout.max_ctrl_bytes;
+        if bytes.len() > max {
+            return Err(TransportError::MessageTooLarge {
+                len: bytes.len(),
+                max,
+            });
+        }
+        let me = self.me;
+        let st = self.state.as_mut().ok_or(TransportError::WrongRole {
+            peer: me,
+            op: "publish_state",
+        })?;
+        let sample = st
+            .publisher
+            .loan_slice_uninit(bytes.len())
+            .map_err(|e| TransportError::Send {
+                to: me,
+                reason: format!("state loan of {} bytes failed: {e:?}", bytes.len()),
+            })?;
+        let sample = sample.write_from_slice(bytes);
+        let n = sample.send().map_err(|e| TransportError::Send {
+            to: me,
+            reason: format!("state send failed: {e:?}"),
+        })?;
+        if n > 0 {
+            st.notifier.notify().map_err(|e| TransportError::Send {
+                to: me,
+                reason: format!("state notify failed: {e:?}"),
+            })?;
+        }
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------
+// state watcher
+// ---------------------------------------------------------------------------
+
+/// An observer of the world's lattice-state broadcast (any process, any
+/// number up to [`STATE_MAX_WATCHERS`]). Receives the newest state published
+/// before it opened, then every state it keeps up with; a slow watcher loses
+/// the oldest buffered states. `!Send` like [`IpcTransport`].
+pub struct StateWatcher<S: Service = ipc::Service> {
+    listener: Listener<S>,
+    subscriber: Subscriber<S, [u8], ()>,
+    _services: (StateService<S>, EventFactory<S>),
+    node: Node<S>,
+}
+
+impl<S: Service> std::fmt::Debug for StateWatcher<S> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StateWatcher")
+            .field("node", &self.node.name().as_str())
+            .finish_non_exhaustive()
+    }
+}
+
+impl<S: Service> StateWatcher<S> {
+    /// Opens a watcher; its node is called `watcher-<tag>`.
+    pub fn open(layout: &SwarmLayout, tag: &str, options: &IpcOptions) -> Result<Self, TransportError> {
+        layout.validate()?;
+        let config = run_config(layout, options)?;
+        {
+            let node = create_node::<S>(&format!("watcher-{tag}"), &config, options)?;
+            let deadline = Instant::now() + options.open_timeout;
+            let (service, wake) = open_state_services(&node, deadline)?;
+            let listener = wake
+                .listener_builder()
+                .create()
+                .map_err(|e| port_err(STATE_WAKE_SERVICE, "listener", e))?;
+            let subscriber = service
+                .subscriber_builder()
+                .history_request(1)
+                .create()
+                .map_err(|e| port_err(STATE_SERVICE, "subscriber", e))?;
+            Ok(Self {
+                listener,
+                subscriber,
+                _services: (service, wake),
+                node,
+            })
+        }
+    }
+}
+
+impl<S: Service> StateObserver for StateWatcher<S> {
+    fn try_next(&mut self) -> Result<Option<Vec<u8>>, TransportError> {
+        match self.subscriber.receive() {
+            Ok(Some(s)) => Ok(Some(s.payload().to_vec())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(TransportError::Receive {
+                service: STATE_SERVICE.into(),
+                reason: format!("{e:?}"),
+            }),
+        }
+    }
+
+    fn next(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
+        let start = Instant::now();
+        loop {
+            match self.listener.try_wait(|_| {}) {
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => return Err(wait_err(e)),
+            }
+            if let Some(s) = self.try_next()? {
+                return Ok(Some(s));
+            }
+            let remaining = timeout.saturating_sub(start.elapsed());
+            if remaining.is_zero() {
+                return Ok(None);
+            }
+            match self.listener.timed_wait(|_| {}, remaining) {
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => return Err(wait_err(e)),
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// liveness and cleanup
+// ---------------------------------------------------------------------------
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NodeLiveness {
+    Alive,
+    /// The process died without cleaning up; its resources are stale.
+    Dead,
+    /// Inaccessible or inconsistent (iceoryx2 could not tell).
+    Unknown,
+}
+
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct NodeInfo {
+    /// Node name (`world`, `coordinator`, `agent-3`, `watcher-…`), empty if
+    /// its details could not be read.
+    pub name: String,
+    /// Process id, if known.
+    pub pid: Option<i32>,
+    pub state: NodeLiveness,
+}
+
+fn list_nodes_with<S: Service>(config: &Config) -> Result<Vec<NodeInfo>, TransportError> {
+    let mut out = Vec::new();
+    Node::<S>::list(config, |state| {
+        let info = match &state {
+            NodeState::Alive(v) => node_info(v.details(), NodeLiveness::Alive),
+            NodeState::Dead(v) => node_info(v.details(), NodeLiveness::Dead),
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => NodeInfo {
+                name: String::new(),
+                pid: None,
+                state: NodeLiveness::Unknown,
+            },
+        };
+        out.push(info);
+        CallbackProgression::Continue
+    })
+    .map_err(|e| TransportError::NodeList {
+        reason: format!("{e:?}"),
+    })?;
+    Ok(out)
+}
+
+fn node_info(details: &Option<iceoryx2::node::NodeDetails>, state: NodeLiveness) -> NodeInfo {
+    match details {
+        Some(d) => NodeInfo {
+            name: d.name().as_str().to_string(),
+            pid: Some(d.process_id().value() as i32),
+            state,
+        },
+        None => NodeInfo {
+            name: String::new(),
+            pid: None,
+            state,
+        },
+    }
+}
+
+/// Every iceoryx2 node of the run (alive, dead or unknown).
+pub fn list_nodes(layout: &SwarmLayout) -> Result<Vec<NodeInfo>, TransportError> {
+    list_nodes_with::<ipc::Service>(&run_config(layout, &IpcOptions::default())?)
+}
+
+/// The nodes of the run whose process died without cleaning up (e.g. a
+/// killed agent: look for `agent-<i>`).
+pub fn dead_nodes(layout: &SwarmLayout) -> Result<Vec<NodeInfo>, TransportError> {
+    Ok(list_nodes(layout)?
+        .into_iter()
+        .filter(|n| n.state == NodeLiveness::Dead)
+        .collect())
+}
+
+/// Result of [`cleanup_dead_nodes`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CleanupReport {
+    pub cleaned: usize,
+    pub failed: usize,
+}
+
+/// Removes the stale resources of every dead node of the run (and removes the
+/// dead nodes from the services they had opened). Call once, from one process
+/// (the coordinator), e.g. before spawning or after a peer was killed.
+pub fn cleanup_dead_nodes(layout: &SwarmLayout) -> Result<CleanupReport, TransportError> {
+    let config = run_config(layout, &IpcOptions::default())?;
+    let mut dead = Vec::new();
+    Node::<ipc::Service>::list(&config, |state| {
+        if let NodeState::Dead(v) = state {
+            dead.push(v);
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| TransportError::NodeList {
+        reason: format!("{e:?}"),
+    })?;
+    let mut report = CleanupReport::default();
+    for v in dead {
+        let id = v.id().to_string();
+        match v.blocking_remove_stale_resources(Duration::from_secs(1)) {
+            Ok(()) => report.cleaned += 1,
+            Err(e) => {
+                tracing::warn!(node = %id, error = ?e, "dead node cleanup failed");
+                report.failed += 1;
+            }
+        }
+    }
+    if report.cleaned + report.failed > 0 {
+        tracing::info!(run = %layout.run_id, ?report, "cleaned up dead iceoryx2 nodes");
+    }
+    Ok(report)
+}
+
+/// Directories where iceoryx2 keeps the files of a run: the config's root
+/// path (`/tmp/iceoryx2/`) and the POSIX shared-memory directory (`/dev/shm`).
+pub fn resource_dirs(layout: &SwarmLayout) -> Result<Vec<PathBuf>, TransportError> {
+    let config = run_config(layout, &IpcOptions::default())?;
+    let root = PathBuf::from(config.global.root_path().to_string());
+    Ok(vec![root, PathBuf::from("/dev/shm")])
+}
+
+/// Every file or directory (below [`resource_dirs`]) belonging to the run,
+/// i.e. whose name starts with the run prefix.
+pub fn run_resources(layout: &SwarmLayout) -> Result<Vec<PathBuf>, TransportError> {
+    let prefix = run_prefix(&layout.run_id);
+    let mut out = Vec::new();
+    for dir in resource_dirs(layout)? {
+        collect_prefixed(&dir, &prefix, &mut out)?;
+    }
+    Ok(out)
+}
+
+fn collect_prefixed(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) -> Result<(), TransportError> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(source) => {
+            return Err(TransportError::Io {
+                path: dir.display().to_string(),
+                source,
+            })
+        }
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        let matches = entry
+            .file_name()
+            .to_str()
+            .is_some_and(|n| n.starts_with(prefix));
+        if matches {
+            out.push(path);
+        } else if entry.file_type().is_ok_and(|t| t.is_dir()) {
+            collect_prefixed(&path, prefix, out)?;
+        }
+    }
+    Ok(())
+}
+
+/// After a run: cleans up dead nodes, then deletes every file of the run that
+/// is still left in `/dev/shm` and `/tmp/iceoryx2` (normally nothing: iceoryx2
+/// removes everything when the last endpoint is dropped; leftovers come from
+/// killed processes). Refuses while a node of the run is alive. Returns the
+/// number of paths deleted.
+pub fn remove_run_resources(layout: &SwarmLayout) -> Result<usize, TransportError> {
+    let alive: Vec<String> = list_nodes(layout)?
+        .into_iter()
+        .filter(|n| n.state == NodeLiveness::Alive)
+        .map(|n| n.name)
+        .collect();
+    if !alive.is_empty() {
+        return Err(TransportError::RunActive { alive });
+    }
+    cleanup_dead_nodes(layout)?;
+    let node_dir = run_config(layout, &IpcOptions::default())?
+        .global
+        .node_dir()
+        .to_string();
+    let node_dir = Path::new(&node_dir);
+    let mut removed = 0;
+    for path in run_resources(layout)? {
+        let r = if path.is_dir() {
+            std::fs::remove_dir_all(&path)
+        } else {
+            std::fs::remove_file(&path)
+        };
+        match r {
+            Ok(()) => removed += 1,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(source) => {
+                return Err(TransportError::Io {
+                    path: path.display().to_string(),
+                    source,
+                })
+            }
+        }
+        // A node's files live in `nodes/<node id>/` (the directory itself is
+        // not prefixed): drop the directory once it is empty.
+        if let Some(parent) = path.parent() {
+            if parent.parent() == Some(node_dir) {
+                let _ = std::fs::remove_dir(parent);
+            }
+        }
+    }
+    if removed > 0 {
+        tracing::info!(run = %layout.run_id, removed, "removed leftover iceoryx2 files");
+    }
+    Ok(removed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::transport::unique_run_id;
+
+    fn layout(tag: &str, agents: u32, max_ctrl: usize) -> SwarmLayout {
+        SwarmLayout::new(unique_run_id(tag), agents, max_ctrl)
+    }
+
+    /// Declared right after the layout, so it is dropped after every endpoint
+    /// of the test: deletes the run's persistent leftovers (global_mgmt).
+    struct Cleanup(SwarmLayout);
+
+    impl Drop for Cleanup {
+        fn drop(&mut self) {
+            if let Err(e) = remove_run_resources(&self.0) {
+                eprintln!("cleanup of {} failed: {e}", self.0.run_id);
+            }
+        }
+    }
+
+    fn frame(step: u32) -> HotFrame {
+        HotFrame {
+            kind: 7,
+            module: 3,
+            episode: 11,
+            step,
+            a: u64::MAX - u64::from(step),
+            b: 0x0123_4567_89ab_cdef,
+        }
+    }
+
+    fn open(l: &SwarmLayout, me: Peer) -> IpcTransport {
+        IpcTransport::open(l, me, &IpcOptions::default()).expect("open")
+    }
+
+    #[test]
+    fn ipc_round_trip_same_thread() {
+        let l = layout("ipc-rt", 2, 64 * 1024);
+        let _cleanup_l = Cleanup(l.clone());
+        let mut world = open(&l, Peer::World);
+        let mut agent = open(&l, Peer::Agent(1));
+
+        agent.send_hot(Peer::World, &frame(1)).unwrap();
+        assert_eq!(
+            world.recv(Duration::from_secs(2)).unwrap(),
+            Some(Incoming::Hot(frame(1)))
+        );
+        world.send_ctrl(Peer::Agent(1), b"reset").unwrap();
+        assert_eq!(
+            agent.recv(Duration::from_secs(2)).unwrap(),
+            Some(Incoming::Ctrl(b"reset".to_vec()))
+        );
+        // empty control message
+        world.send_ctrl(Peer::Agent(1), b"").unwrap();
+        assert_eq!(agent.recv(Duration::from_secs(2)).unwrap(), Some(Incoming::Ctrl(vec![])));
+
+        // near and at the limit (the sample grows past its initial 4 KiB)
+        for len in [5000, l.max_ctrl_bytes - 1, l.max_ctrl_bytes] {
+            let msg: Vec<u8> = (0..len).map(|i| (i * 31 % 251) as u8).collect();
+            agent.send_ctrl(Peer::World, &msg).unwrap();
+            assert_eq!(
+                world.recv(Duration::from_secs(2)).unwrap(),
+                Some(Incoming::Ctrl(msg))
+            );
+        }
+        // too large: refused before anything is sent
+        let err = agent
+            .send_ctrl(Peer::World, &vec![0; l.max_ctrl_bytes + 1])
+            .unwrap_err();
+        assert!(
+            matches!(err, TransportError::MessageTooLarge { len, max } if len == l.max_ctrl_bytes + 1 && max == l.max_ctrl_bytes),
+            "{err}"
+        );
+        assert!(err.to_string().contains("exceeds the limit"), "{err}");
+        assert_eq!(world.try_recv().unwrap(), None);
+
+        // routing rules
+        assert!(matches!(
+            agent.send_hot(Peer::Agent(0), &frame(0)),
+            Err(TransportError::NotRoutable { .. })
+        ));
+        assert!(matches!(
+            world.send_hot(Peer::Agent(9), &frame(0)),
+            Err(TransportError::UnknownPeer { .. })
+        ));
+    }
+
+    #[test]
+    fn ipc_preserves_per_sender_order_across_kinds() {
+        let l = layout("ipc-order", 1, 256);
+        let _cleanup_l = Cleanup(l.clone());
+        let mut world = open(&l, Peer::World);
+        let mut coord = open(&l, Peer::Coordinator);
+        let mut agent = open(&l, Peer::Agent(0));
+        let mut expected = Vec::new();
+        for i in 0..12u32 {
+            if i % 3 == 0 {
+                agent.send_ctrl(Peer::World, &i.to_le_bytes()).unwrap();
+                expected.push(Incoming::Ctrl(i.to_le_bytes().to_vec()));
+            } else {
+                agent.send_hot(Peer::World, &frame(i)).unwrap();
+                expected.push(Incoming::Hot(frame(i)));
+            }
+            coord.send_hot(Peer::World, &frame(1000 + i)).unwrap();
+        }
+        let mut from_agent = Vec::new();
+        let mut from_coord = 0;
+        while let Some(m) = world.recv(Duration::from_millis(200)).unwrap() {
+            match &m {
+                Incoming::Hot(f) if f.step >= 1000 => {
+                    assert_eq!(f.step, 1000 + from_coord);
+                    from_coord += 1;
+                }
+                _ => from_agent.push(m),
+            }
+        }
+        assert_eq!(from_agent, expected);
+        assert_eq!(from_coord, 12);
+    }
+
+    #[test]
+    fn ipc_ping_pong_between_threads() {
+        let l = layout("ipc-threads", 1, 1024);
+        let _cleanup_l = Cleanup(l.clone());
+        let l2 = l.clone();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let t = std::thread::spawn(move || {
+            let mut agent = open(&l2, Peer::Agent(0));
+            ready_tx.send(()).unwrap();
+            for _ in 0..1000 {
+                match agent.recv(Duration::from_secs(5)).unwrap() {
+                    Some(Incoming::Hot(f)) => agent
+                        .send_hot(Peer::World, &HotFrame { step: f.step + 1, ..f })
+                        .unwrap(),
+                    other => panic!("agent got {other:?}"),
+                }
+            }
+            match agent.recv(Duration::from_secs(5)).unwrap() {
+                Some(Incoming::Ctrl(b)) => agent.send_ctrl(Peer::Coordinator, &b).unwrap_or(()),
+                other => panic!("agent got {other:?}"),
+            }
+        });
+        let mut world = open(&l, Peer::World);
+        ready_rx.recv().unwrap();
+        assert!(world.wait_connected(Peer::Agent(0), Duration::from_secs(5)).unwrap());
+        for i in 0..1000 {
+            world.send_hot(Peer::Agent(0), &frame(i * 2)).unwrap();
+            assert_eq!(
+                world.recv(Duration::from_secs(5)).unwrap(),
+                Some(Incoming::Hot(HotFrame { step: i * 2 + 1, ..frame(i * 2) }))
+            );
+        }
+        world.send_ctrl(Peer::Agent(0), b"bye").unwrap();
+        t.join().unwrap();
+    }
+
+    #[test]
+    fn threadsafe_variant_is_send_and_interoperates() {
+        fn assert_send<T: Send>() {}
+        assert_send::<IpcTransportThreadsafe>();
+        let l = layout("ipc-ts", 1, 128);
+        let _cleanup_l = Cleanup(l.clone());
+        let mut world: IpcTransportThreadsafe =
+            IpcTransport::open(&l, Peer::World, &IpcOptions::default()).unwrap();
+        let mut agent = open(&l, Peer::Agent(0));
+        let t = std::thread::spawn(move || {
+            let m = world.recv(Duration::from_secs(5)).unwrap();
+            world.send_hot(Peer::Agent(0), &frame(2)).unwrap();
+            m
+        });
+        agent.send_hot(Peer::World, &frame(1)).unwrap();
+        assert_eq!(t.join().unwrap(), Some(Incoming::Hot(frame(1))));
+        assert_eq!(
+            agent.recv(Duration::from_secs(5)).unwrap(),
+            Some(Incoming::Hot(frame(2)))
+        );
+    }
+
+    #[test]
+    fn recv_times_out() {
+        let l = layout("ipc-timeout", 1, 128);
+        let _cleanup_l = Cleanup(l.clone());
+        let mut world = open(&l, Peer::World);
+        for timeout in [Duration::ZERO, Duration::from_millis(30), Duration::from_millis(250)] {
+            let t0 = Instant::now();
+            assert_eq!(world.recv(timeout).unwrap(), None);
+            let took = t0.elapsed();
+            assert!(took >= timeout, "{took:?} < {timeout:?}");
+            assert!(took < timeout + Duration::from_millis(100), "{took:?} for {timeout:?}");
+        }
+    }
+
+    #[test]
+    fn not_connected_then_peer_gone() {
+        let l = layout("ipc-gone", 1, 128);
+        let _cleanup_l = Cleanup(l.clone());
+        let mut world = open(&l, Peer::World);
+        assert!(!world.peer_connected(Peer::Agent(0)).unwrap());
+        assert!(!world.peer_alive(Peer::Agent(0)).unwrap());
+        assert!(matches!(
+            world.send_hot(Peer::Agent(0), &frame(0)),
+            Err(TransportError::NotConnected { to: Peer::Agent(0) })
+        ));
+        let mut agent = open(&l, Peer::Agent(0));
+        assert!(world.peer_connected(Peer::Agent(0)).unwrap());
+        assert!(world.peer_alive(Peer::Agent(0)).unwrap());
+        world.send_hot(Peer::Agent(0), &frame(1)).unwrap();
+        assert_eq!(
+            agent.recv(Duration::from_secs(1)).unwrap(),
+            Some(Incoming::Hot(frame(1)))
+        );
+        drop(agent);
+        assert!(!world.peer_alive(Peer::Agent(0)).unwrap());
+        assert!(matches!(
+            world.send_ctrl(Peer::Agent(0), b"x"),
+            Err(TransportError::PeerGone { peer: Peer::Agent(0) })
+        ));
+    }
+
+    #[test]
+    fn full_inbox_refuses_after_send_timeout() {
+        // receiver_polled = false: the receiver has opened but never received
+        // (its subscriber is not connected to the sender yet); true: normal
+        // operation, iceoryx2's backpressure applies.
+        for receiver_polled in [false, true] {
+            let l = layout("ipc-full", 1, 128);
+            let _cleanup_l = Cleanup(l.clone());
+            let opts = IpcOptions {
+                send_timeout: Duration::from_millis(50),
+                ..IpcOptions::default()
+            };
+            let mut world = IpcTransport::<ipc::Service>::open(&l, Peer::World, &opts).unwrap();
+            let mut agent = IpcTransport::<ipc::Service>::open(&l, Peer::Agent(0), &opts).unwrap();
+            if receiver_polled {
+                agent.send_hot(Peer::World, &frame(0)).unwrap();
+                assert!(world.recv(Duration::from_secs(1)).unwrap().is_some());
+            }
+            let lim = InboxLimits::of(&l, Peer::World);
+            for i in 0..lim.hot_buffer {
+                agent.send_hot(Peer::World, &frame(i as u32)).unwrap();
+            }
+            let t0 = Instant::now();
+            let err = agent.send_hot(Peer::World, &frame(999)).unwrap_err();
+            assert!(matches!(err, TransportError::ReceiverFull { to: Peer::World, .. }), "{err}");
+            assert!(t0.elapsed() >= Duration::from_millis(50));
+            // control has its own buffer
+            agent.send_ctrl(Peer::World, b"still room").unwrap();
+            let mut got = Vec::new();
+            while let Some(m) = world.try_recv().unwrap() {
+                got.push(m);
+            }
+            assert_eq!(got.len(), lim.hot_buffer + 1, "polled={receiver_polled}");
+            assert_eq!(got.last(), Some(&Incoming::Ctrl(b"still room".to_vec())));
+            // room again
+            agent.send_hot(Peer::World, &frame(1000)).unwrap();
+            assert_eq!(world.recv(Duration::from_secs(1)).unwrap(), Some(Incoming::Hot(frame(1000))));
+        }
+    }
+
+    #[test]
+    fn runs_are_isolated() {
+        let a = layout("ipc-iso-a", 1, 128);
+        let _cleanup_a = Cleanup(a.clone());
+        let b = layout("ipc-iso-b", 1, 128);
+        let _cleanup_b = Cleanup(b.clone());
+        let mut world_b = open(&b, Peer::World);
+        let mut agent_a = open(&a, Peer::Agent(0));
+        // run A has no world: B's world must not be reachable from A
+        assert!(matches!(
+            agent_a.send_hot(Peer::World, &frame(1)),
+            Err(TransportError::NotConnected { .. })
+        ));
+        let mut world_a = open(&a, Peer::World);
+        agent_a.send_hot(Peer::World, &frame(2)).unwrap();
+        assert_eq!(world_a.recv(Duration::from_secs(1)).unwrap(), Some(Incoming::Hot(frame(2))));
+        assert_eq!(world_b.recv(Duration::from_millis(50)).unwrap(), None);
+        let names = |l: &SwarmLayout| {
+            let mut v: Vec<String> = list_nodes(l).unwrap().into_iter().map(|n| n.name).collect();
+            v.sort();
+            v
+        };
+        assert_eq!(names(&a), vec!["agent-0".to_string(), "world".to_string()]);
+        assert_eq!(names(&b), vec!["world".to_string()]);
+        assert_ne!(run_prefix(&a.run_id), run_prefix(&b.run_id));
+    }
+
+    #[test]
+    fn state_broadcast() {
+        let l = layout("ipc-state", 1, 1024);
+        let _cleanup_l = Cleanup(l.clone());
+        let mut world = open(&l, Peer::World);
+        let mut agent = open(&l, Peer::Agent(0));
+        // nobody is watching: fine
+        world.publish_state(b"s0").unwrap();
+        assert!(matches!(agent.publish_state(b"x"), Err(TransportError::WrongRole { .. })));
+        assert!(matches!(
+            world.publish_state(&[0; 1025]),
+            Err(TransportError::MessageTooLarge { .. })
+        ));
+        let mut w1 = StateWatcher::<ipc::Service>::open(&l, "1", &IpcOptions::default()).unwrap();
+        // the world hands out history while it polls its inbox
+        assert_eq!(world.try_recv().unwrap(), None);
+        // history: the newest state published before the watcher opened
+        assert_eq!(w1.next(Duration::from_secs(1)).unwrap(), Some(b"s0".to_vec()));
+        let mut w2 = StateWatcher::<ipc::Service>::open(&l, "2", &IpcOptions::default()).unwrap();
+        assert_eq!(world.recv(Duration::from_millis(1)).unwrap(), None);
+        assert_eq!(w2.latest().unwrap(), Some(b"s0".to_vec()));
+        for i in 0..20u8 {
+            world.publish_state(&[i; 100]).unwrap();
+        }
+        // lossy: w1 keeps the newest STATE_BUFFER_SIZE
+        let mut seen = Vec::new();
+        while let Some(s) = w1.try_next().unwrap() {
+            seen.push(s[0]);
+        }
+        assert_eq!(seen, (20 - STATE_BUFFER_SIZE as u8..20).collect::<Vec<_>>());
+        assert_eq!(w2.latest().unwrap(), Some(vec![19; 100]));
+        let t0 = Instant::now();
+        assert_eq!(w1.next(Duration::from_millis(50)).unwrap(), None);
+        assert!(t0.elapsed() >= Duration::from_millis(50));
+    }
+
+    #[test]
+    fn nothing_left_after_drop() {
+        let l = layout("ipc-cleanup", 2, 8192);
+        let _cleanup_l = Cleanup(l.clone());
+        assert!(run_resources(&l).unwrap().is_empty());
+        {
+            let mut world = open(&l, Peer::World);
+            let mut coord = open(&l, Peer::Coordinator);
+            let mut a0 = open(&l, Peer::Agent(0));
+            let _a1 = open(&l, Peer::Agent(1));
+            let mut w = StateWatcher::<ipc::Service>::open(&l, "x", &IpcOptions::default()).unwrap();
+            a0.send_ctrl(Peer::World, &[1; 8000]).unwrap();
+            coord.send_hot(Peer::Agent(0), &frame(1)).unwrap();
+            world.publish_state(b"state").unwrap();
+            assert!(world.recv(Duration::from_secs(1)).unwrap().is_some());
+            assert!(a0.recv(Duration::from_secs(1)).unwrap().is_some());
+            assert!(w.next(Duration::from_secs(1)).unwrap().is_some());
+            let during = run_resources(&l).unwrap();
+            assert!(during.iter().any(|p| p.starts_with("/dev/shm")), "{during:?}");
+            assert!(during.iter().any(|p| p.starts_with("/tmp/iceoryx2")), "{during:?}");
+            assert!(matches!(remove_run_resources(&l), Err(TransportError::RunActive { .. })));
+        }
+        assert_only_global_mgmt_left(&l);
+    }
+
+    /// iceoryx2 keeps one persistent segment per prefix (the node-id counter,
+    /// `<prefix><hash>_node.<version>.global_mgmt`) forever; everything else
+    /// must be gone once every endpoint is dropped. remove_run_resources
+    /// deletes the segment.
+    fn assert_only_global_mgmt_left(l: &SwarmLayout) {
+        let left = run_resources(l).unwrap();
+        assert!(
+            left.iter().all(|p| p.to_string_lossy().ends_with(".global_mgmt")) && left.len() <= 1,
+            "left behind: {left:?}"
+        );
+        assert_eq!(remove_run_resources(l).unwrap(), left.len());
+        let left = run_resources(l).unwrap();
+        assert!(left.is_empty(), "left behind after remove_run_resources: {left:?}");
+    }
+
+    /// Handler address of `sig` (first word of `struct sigaction` on Linux).
+    #[cfg(target_os = "linux")]
+    fn signal_handler(sig: i32) -> usize {
+        #[repr(C, align(16))]
+        struct SigAction([u8; 256]); // larger than struct sigaction on any Linux ABI
+        extern "C" {
+            fn sigaction(signum: i32, act: *const SigAction, old: *mut SigAction) -> i32;
+        }
+        let mut old = SigAction([0; 256]);
+        // SAFETY: query only (act = NULL); `old` is big enough.
+        assert_eq!(unsafe { sigaction(sig, std::ptr::null(), &mut old) }, 0);
+        usize::from_ne_bytes(old.0[..8].try_into().unwrap())
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn no_signal_handlers_installed_by_default() {
+        let l = layout("ipc-signals", 1, 128);
+        let _cleanup_l = Cleanup(l.clone());
+        let mut world = open(&l, Peer::World);
+        let mut agent = open(&l, Peer::Agent(0));
+        agent.send_ctrl(Peer::World, b"x").unwrap();
+        world.recv(Duration::from_millis(10)).unwrap();
+        let mut w = StateWatcher::<ipc::Service>::open(&l, "s", &IpcOptions::default()).unwrap();
+        world.publish_state(b"s").unwrap();
+        w.next(Duration::from_millis(10)).unwrap();
+        // SIGINT = 2, SIGTERM = 15: still SIG_DFL (0)
+        assert_eq!(signal_handler(2), 0);
+        assert_eq!(signal_handler(15), 0);
+    }
+
+    const CHILD_ENV: &str = "RLSWARM_IPC_TEST_CHILD_RUN";
+    const CHILD_MODE_ENV: &str = "RLSWARM_IPC_TEST_CHILD_MODE";
+
+    /// Not a test on its own: the child process of the tests below. Opens
+    /// agent 0, says "up", then blocks in recv until killed or terminated.
+    #[test]
+    #[ignore]
+    fn child_agent() {
+        let Ok(run) = std::env::var(CHILD_ENV) else { return };
+        let handle = std::env::var(CHILD_MODE_ENV).is_ok_and(|m| m == "handle-signals");
+        let opts = IpcOptions {
+            signal_handling: if handle {
+                SignalHandlingMode::HandleTerminationRequests
+            } else {
+                SignalHandlingMode::Disabled
+            },
+            ..IpcOptions::default()
+        };
+        let l = SwarmLayout::new(run, 1, 4096);
+        let mut agent = IpcTransport::<ipc::Service>::open(&l, Peer::Agent(0), &opts).unwrap();
+        agent.send_ctrl(Peer::World, b"up").unwrap();
+        loop {
+            match agent.recv(Duration::from_secs(60)) {
+                Err(TransportError::TerminationRequested) => {
+                    agent.send_ctrl(Peer::World, b"terminated").unwrap();
+                    return;
+                }
+                Err(e) => panic!("{e}"),
+                Ok(_) => {}
+            }
+        }
+    }
+
+    /// Kills the child when the test fails (an orphan would keep the test
+    /// runner's output pipe open).
+    struct Child(std::process::Child);
+
+    impl Drop for Child {
+        fn drop(&mut self) {
+            if let Ok(None) = self.0.try_wait() {
+                let _ = self.0.kill();
+                let _ = self.0.wait();
+            }
+        }
+    }
+
+    impl std::ops::Deref for Child {
+        type Target = std::process::Child;
+        fn deref(&self) -> &Self::Target {
+            &self.0
+        }
+    }
+
+    impl std::ops::DerefMut for Child {
+        fn deref_mut(&mut self) -> &mut Self::Target {
+            &mut self.0
+        }
+    }
+
+    fn spawn_child(l: &SwarmLayout, mode: &str) -> Child {
+        Child(
+            std::process::Command::new(std::env::current_exe().unwrap())
+                .args(["--ignored", "--exact", "transport::ipc::tests::child_agent", "--nocapture"])
+                .env(CHILD_ENV, &l.run_id)
+                .env(CHILD_MODE_ENV, mode)
+                .stdout(std::process::Stdio::null())
+                .spawn()
+                .unwrap(),
+        )
+    }
+
+    fn send_signal(child: &Child, sig: &str) {
+        let ok = std::process::Command::new("kill")
+            .args([sig, &child.id().to_string()])
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok);
+    }
+
+    #[test]
+    fn sigterm_with_and_without_iceoryx2_signal_handling() {
+        use std::os::unix::process::ExitStatusExt;
+        let l = layout("ipc-sigterm", 1, 4096);
+        let _cleanup_l = Cleanup(l.clone());
+        let mut world = open(&l, Peer::World);
+        // HandleTerminationRequests: recv reports the request, the child exits cleanly
+        let mut child = spawn_child(&l, "handle-signals");
+        assert_eq!(world.recv(Duration::from_secs(30)).unwrap(), Some(Incoming::Ctrl(b"up".to_vec())));
+        send_signal(&child, "-TERM");
+        assert_eq!(
+            world.recv(Duration::from_secs(10)).unwrap(),
+            Some(Incoming::Ctrl(b"terminated".to_vec()))
+        );
+        assert!(child.wait().unwrap().success());
+        // Disabled (default): SIGTERM terminates the process as usual
+        let mut child = spawn_child(&l, "default");
+        assert_eq!(world.recv(Duration::from_secs(30)).unwrap(), Some(Incoming::Ctrl(b"up".to_vec())));
+        send_signal(&child, "-TERM");
+        assert_eq!(child.wait().unwrap().signal(), Some(15));
+        assert_eq!(cleanup_dead_nodes(&l).unwrap().cleaned, 1);
+        drop(world);
+        assert_only_global_mgmt_left(&l);
+    }
+
+    #[test]
+    fn killed_peer_is_detected_and_cleaned() {
+        let l = layout("ipc-kill", 1, 4096);
+        let _cleanup_l = Cleanup(l.clone());
+        let mut world = open(&l, Peer::World);
+        let mut child = spawn_child(&l, "default");
+        let hello = world.recv(Duration::from_secs(30)).unwrap();
+        assert_eq!(hello, Some(Incoming::Ctrl(b"up".to_vec())));
+        assert!(world.peer_alive(Peer::Agent(0)).unwrap());
+        world.send_hot(Peer::Agent(0), &frame(1)).unwrap();
+        child.kill().unwrap();
+        child.wait().unwrap();
+        assert!(!world.peer_alive(Peer::Agent(0)).unwrap());
+        let dead = dead_nodes(&l).unwrap();
+        assert_eq!(dead.len(), 1, "{dead:?}");
+        assert_eq!(dead[0].name, "agent-0");
+        let report = cleanup_dead_nodes(&l).unwrap();
+        assert_eq!(report, CleanupReport { cleaned: 1, failed: 0 });
+        assert!(dead_nodes(&l).unwrap().is_empty());
+        // the dead agent's subscriber is gone: the world sees it
+        assert!(matches!(
+            world.send_hot(Peer::Agent(0), &frame(2)),
+            Err(TransportError::PeerGone { .. })
+        ));
+        drop(world);
+        assert_only_global_mgmt_left(&l);
+    }
+}

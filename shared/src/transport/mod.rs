@@ -1,0 +1,318 @@
+//! Message transport between the processes of a swarm.
+//!
+//! Every participant ([`Peer`]) owns one *inbox* and holds *outboxes* to the
+//! peers it talks to. Two kinds of messages exist:
+//!
+//! * [`HotFrame`]: a small fixed-size frame for the per-step hot path
+//!   (observe / act), sent without serialization;
+//! * control messages: opaque byte strings (the caller serializes) of at most
+//!   [`SwarmLayout::max_ctrl_bytes`] bytes.
+//!
+//! Routing rules (enforced by every backend, see [`Peer::may_send_to`]):
+//! agents send to the world and the coordinator; the world sends to the
+//! coordinator and every agent; the coordinator sends to the world and every
+//! agent. Agents never talk to each other directly.
+//!
+//! Besides the point-to-point traffic the world can broadcast the lattice state
+//! ([`StateBroadcast`]) to any number (possibly zero) of observers
+//! ([`StateObserver`]); broadcasting never blocks and never fails because
+//! nobody is watching. Observers may miss states (they are lossy by design),
+//! point-to-point traffic is never dropped silently.
+//!
+//! Backends:
+//! * [`ipc`]: iceoryx2 shared memory between processes of one host;
+//! * [`memory`]: in-process channels, for testing protocol logic.
+
+pub mod ipc;
+pub mod memory;
+
+use std::fmt;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use iceoryx2::prelude::ZeroCopySend;
+
+pub use ipc::{IpcOptions, IpcTransport, StateWatcher};
+pub use memory::{MemoryHub, MemoryStateWatcher, MemoryTransport};
+
+/// A fixed-size frame for the hot path (observe/act), sent zero-copy.
+///
+/// The meaning of the fields is defined by the protocol layer; the transport
+/// only moves the 40 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, ZeroCopySend)]
+#[type_name("rlswarm::HotFrame.v1")]
+pub struct HotFrame {
+    pub kind: u32,
+    pub module: u32,
+    pub episode: u32,
+    pub step: u32,
+    pub a: u64,
+    pub b: u64,
+}
+
+/// A participant of a swarm.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Peer {
+    World,
+    Coordinator,
+    Agent(u32),
+}
+
+impl Peer {
+    /// Stable lowercase name: `world`, `coordinator`, `agent-3`. Used for
+    /// iceoryx2 node names and service names.
+    pub fn name(&self) -> String {
+        self.to_string()
+    }
+
+    /// Whether `self` is allowed to send to `to` (routing rules of the swarm).
+    pub fn may_send_to(&self, to: Peer) -> bool {
+        match (self, to) {
+            (Peer::Agent(_), Peer::World | Peer::Coordinator) => true,
+            (Peer::Agent(_), Peer::Agent(_)) => false,
+            (Peer::World, Peer::World) | (Peer::Coordinator, Peer::Coordinator) => false,
+            (Peer::World | Peer::Coordinator, _) => true,
+        }
+    }
+}
+
+impl fmt::Display for Peer {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Peer::World => f.write_str("world"),
+            Peer::Coordinator => f.write_str("coordinator"),
+            Peer::Agent(i) => write!(f, "agent-{i}"),
+        }
+    }
+}
+
+/// A message taken out of an inbox.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Incoming {
+    Hot(HotFrame),
+    Ctrl(Vec<u8>),
+}
+
+/// How a swarm is laid out: enough for every process to open the same services.
+///
+/// Every process of a run must use an identical layout (all service limits are
+/// derived from it).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SwarmLayout {
+    /// Unique per run; all resources of the run live under it, so two swarms
+    /// or two parallel tests never see each other. Any string; it is
+    /// sanitized (and hashed if needed) into a file-name prefix.
+    pub run_id: String,
+    /// Number of agent processes (ids `0..agents`).
+    pub agents: u32,
+    /// Largest control message (bytes) a sender may send in one message. Also
+    /// the bound for one broadcast state snapshot.
+    pub max_ctrl_bytes: usize,
+}
+
+impl SwarmLayout {
+    pub fn new(run_id: impl Into<String>, agents: u32, max_ctrl_bytes: usize) -> Self {
+        Self {
+            run_id: run_id.into(),
+            agents,
+            max_ctrl_bytes,
+        }
+    }
+
+    /// Checks the layout is usable.
+    pub fn validate(&self) -> Result<(), TransportError> {
+        if self.run_id.is_empty() {
+            return Err(TransportError::InvalidLayout("run_id is empty".into()));
+        }
+        if self.max_ctrl_bytes == 0 {
+            return Err(TransportError::InvalidLayout("max_ctrl_bytes is 0".into()));
+        }
+        if self.agents > MAX_AGENTS {
+            return Err(TransportError::InvalidLayout(format!(
+                "{} agents requested, at most {MAX_AGENTS} supported",
+                self.agents
+            )));
+        }
+        Ok(())
+    }
+
+    /// Whether `peer` is part of this swarm.
+    pub fn contains(&self, peer: Peer) -> bool {
+        match peer {
+            Peer::World | Peer::Coordinator => true,
+            Peer::Agent(i) => i < self.agents,
+        }
+    }
+
+    /// Every participant: world, coordinator, agents in id order.
+    pub fn peers(&self) -> impl Iterator<Item = Peer> + '_ {
+        [Peer::World, Peer::Coordinator]
+            .into_iter()
+            .chain((0..self.agents).map(Peer::Agent))
+    }
+
+    /// The peers `me` sends to, in a stable order.
+    pub fn destinations(&self, me: Peer) -> Vec<Peer> {
+        self.peers().filter(|p| me.may_send_to(*p)).collect()
+    }
+
+    /// The peers that send to `peer`'s inbox.
+    pub fn senders_to(&self, peer: Peer) -> Vec<Peer> {
+        self.peers().filter(|p| p.may_send_to(peer)).collect()
+    }
+
+    /// Checks that `from` may send to `to` within this swarm.
+    pub fn check_route(&self, from: Peer, to: Peer) -> Result<(), TransportError> {
+        if !self.contains(to) {
+            return Err(TransportError::UnknownPeer { peer: to });
+        }
+        if !from.may_send_to(to) {
+            return Err(TransportError::NotRoutable { from, to });
+        }
+        Ok(())
+    }
+}
+
+/// Upper bound on `SwarmLayout::agents` (keeps service limits sane).
+pub const MAX_AGENTS: u32 = 4096;
+
+/// A run id unique within this host: `<tag>-<pid>-<nanos>-<counter>`. Handy for
+/// tests and ad-hoc runs.
+pub fn unique_run_id(tag: &str) -> String {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0);
+    format!(
+        "{tag}-{}-{:x}-{}",
+        std::process::id(),
+        nanos,
+        COUNTER.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    #[error("invalid swarm layout: {0}")]
+    InvalidLayout(String),
+    #[error("unknown peer {peer} (not part of this swarm)")]
+    UnknownPeer { peer: Peer },
+    #[error("{from} does not send to {to} (routing rules)")]
+    NotRoutable { from: Peer, to: Peer },
+    #[error("operation `{op}` is not available to {peer}")]
+    WrongRole { peer: Peer, op: &'static str },
+    #[error("creating node `{node}` failed: {reason}")]
+    NodeCreation { node: String, reason: String },
+    #[error("opening/creating service `{service}` failed: {reason}")]
+    ServiceOpen { service: String, reason: String },
+    #[error("creating a {port} port on service `{service}` failed: {reason}")]
+    PortCreation {
+        service: String,
+        port: &'static str,
+        reason: String,
+    },
+    #[error("control message of {len} bytes exceeds the limit of {max} bytes")]
+    MessageTooLarge { len: usize, max: usize },
+    #[error("sending to {to} failed: {reason}")]
+    Send { to: Peer, reason: String },
+    #[error("inbox of {to} stayed full for {waited:?}; message not delivered")]
+    ReceiverFull { to: Peer, waited: Duration },
+    #[error("{to} has no inbox connected (not started yet?); message not delivered")]
+    NotConnected { to: Peer },
+    #[error("{peer} went away (its inbox disappeared); message not delivered")]
+    PeerGone { peer: Peer },
+    #[error("receiving on `{service}` failed: {reason}")]
+    Receive { service: String, reason: String },
+    #[error("waiting for messages failed: {reason}")]
+    Wait { reason: String },
+    #[error("listing nodes of the run failed: {reason}")]
+    NodeList { reason: String },
+    #[error("termination requested (SIGINT/SIGTERM caught by iceoryx2)")]
+    TerminationRequested,
+    #[error("run still has live nodes: {alive:?}")]
+    RunActive { alive: Vec<String> },
+    #[error("i/o error on {path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// One participant's view of the swarm: an inbox it waits on, and outboxes to
+/// the peers it talks to.
+pub trait Transport {
+    fn me(&self) -> Peer;
+    fn send_hot(&mut self, to: Peer, frame: &HotFrame) -> Result<(), TransportError>;
+    fn send_ctrl(&mut self, to: Peer, bytes: &[u8]) -> Result<(), TransportError>;
+    /// Non-blocking: the next message already delivered, if any.
+    fn try_recv(&mut self) -> Result<Option<Incoming>, TransportError>;
+    /// Blocks without spinning until a message arrives or the timeout passes;
+    /// `Ok(None)` on timeout.
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError>;
+}
+
+/// The world's side of the lattice-state broadcast.
+pub trait StateBroadcast {
+    /// Publishes one state snapshot (at most `max_ctrl_bytes`) to whoever
+    /// watches. Never blocks on observers and succeeds when nobody watches.
+    fn publish_state(&mut self, bytes: &[u8]) -> Result<(), TransportError>;
+}
+
+/// An observer of the lattice-state broadcast. Lossy: a slow observer misses
+/// intermediate states, it never slows the world down.
+pub trait StateObserver {
+    /// The next buffered state, if any (non-blocking).
+    fn try_next(&mut self) -> Result<Option<Vec<u8>>, TransportError>;
+    /// Blocks without spinning until a state arrives or the timeout passes.
+    fn next(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError>;
+    /// Drops everything buffered but the newest state and returns it.
+    fn latest(&mut self) -> Result<Option<Vec<u8>>, TransportError> {
+        let mut last = None;
+        while let Some(s) = self.try_next()? {
+            last = Some(s);
+        }
+        Ok(last)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn routing_rules() {
+        let l = SwarmLayout::new("x", 3, 64);
+        assert_eq!(
+            l.destinations(Peer::Agent(1)),
+            vec![Peer::World, Peer::Coordinator]
+        );
+        assert_eq!(
+            l.destinations(Peer::World),
+            vec![Peer::Coordinator, Peer::Agent(0), Peer::Agent(1), Peer::Agent(2)]
+        );
+        assert_eq!(
+            l.destinations(Peer::Coordinator),
+            vec![Peer::World, Peer::Agent(0), Peer::Agent(1), Peer::Agent(2)]
+        );
+        assert_eq!(l.senders_to(Peer::Agent(0)), vec![Peer::World, Peer::Coordinator]);
+        assert_eq!(l.senders_to(Peer::World).len(), 4);
+        assert!(matches!(
+            l.check_route(Peer::Agent(0), Peer::Agent(1)),
+            Err(TransportError::NotRoutable { .. })
+        ));
+        assert!(matches!(
+            l.check_route(Peer::World, Peer::Agent(3)),
+            Err(TransportError::UnknownPeer { .. })
+        ));
+        assert_eq!(Peer::Agent(3).name(), "agent-3");
+    }
+
+    #[test]
+    fn hot_frame_layout() {
+        assert_eq!(std::mem::size_of::<HotFrame>(), 32);
+        assert_eq!(std::mem::align_of::<HotFrame>(), 8);
+    }
+}
