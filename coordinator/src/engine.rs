@@ -112,7 +112,7 @@ impl Engine {
     pub fn run_episode(&mut self) -> EpisodeResult {
         let result = match self.cfg.execution {
             Execution::Sync => self.run_sync(),
-            Execution::Async => self.run_sync(),
+            Execution::Async => self.run_async(),
         };
         if self.cfg.algorithm != Algorithm::Handcoded {
             self.update(result.reward);
@@ -151,6 +151,65 @@ impl Engine {
                 } else if action != Action::Nop {
                     failed += 1;
                 }
+            }
+        }
+        EpisodeResult {
+            episode: self.episode,
+            modules: n,
+            reward: (self.lattice.sum_x() - start) as f64 / f64::from(n),
+            moves,
+            failed,
+        }
+    }
+
+    /// One asynchronous episode (model.md section 4), simulated: every module runs on its
+    /// own clock with exponential waiting times (mean `async.period`), observes the lattice,
+    /// and acts `async.observation_delay` later on that (possibly stale) observation; the
+    /// world applies each action atomically when it comes. The episode ends when every
+    /// module has taken T actions. Clocks draw from the world's stream, actions from each
+    /// module's own, so a seed fixes the episode.
+    fn run_async(&mut self) -> EpisodeResult {
+        use std::cmp::Reverse;
+        use std::collections::BinaryHeap;
+        let start = self.begin();
+        let n = self.modules();
+        let model = self.cfg.observation;
+        let clocks = self.cfg.async_clocks();
+        let period = clocks.period.max(1e-9);
+        let delay = clocks.observation_delay;
+        // (time as ordered bits, sequence, module, is_act)
+        let mut heap: BinaryHeap<Reverse<(u64, u64, u32, bool)>> = BinaryHeap::with_capacity(2 * n as usize);
+        let mut seq = 0u64;
+        let key = |t: f64| t.to_bits(); // t >= 0: bit order is numeric order
+        for id in 0..n {
+            let t = rng::exponential(&mut self.world_rng, period);
+            heap.push(Reverse((key(t), seq, id, false)));
+            seq += 1;
+        }
+        let mut seen = vec![0u32; n as usize];
+        let mut taken = vec![0u32; n as usize];
+        let (mut moves, mut failed) = (0u64, 0u64);
+        while let Some(Reverse((tk, _, id, is_act))) = heap.pop() {
+            let t = f64::from_bits(tk);
+            if !is_act {
+                seen[id as usize] = self.lattice.observe(id, model);
+                heap.push(Reverse((key(t + delay), seq, id, true)));
+                seq += 1;
+                continue;
+            }
+            let li = self.learner_index(id);
+            let a = self.learners[li].act(seen[id as usize], &mut self.module_rngs[id as usize]);
+            let action = Action::ALL[a];
+            if self.lattice.try_move(id, action) {
+                moves += 1;
+            } else if action != Action::Nop {
+                failed += 1;
+            }
+            taken[id as usize] += 1;
+            if taken[id as usize] < self.cfg.steps {
+                let next = t + rng::exponential(&mut self.world_rng, period);
+                heap.push(Reverse((key(next), seq, id, false)));
+                seq += 1;
             }
         }
         EpisodeResult {
@@ -238,6 +297,23 @@ mod tests {
         let first: f64 = r[..100].iter().map(|e| e.reward).sum::<f64>() / 100.0;
         let last: f64 = r[r.len() - 100..].iter().map(|e| e.reward).sum::<f64>() / 100.0;
         assert!(last > first + 3.0, "first {first}, last {last}");
+    }
+
+    #[test]
+    fn async_engine_is_deterministic_and_learns() {
+        let mut c = cfg(Algorithm::Gaps, 6, 1500, 8);
+        c.execution = Execution::Async;
+        c.async_spec = Some(Default::default());
+        let a = run(&c);
+        assert_eq!(a, run(&c), "same seed, same asynchronous episodes");
+        let mut d = c.clone();
+        d.seed = 9;
+        assert_ne!(a, run(&d));
+        let first: f64 = a[..100].iter().map(|e| e.reward).sum::<f64>() / 100.0;
+        let last: f64 = a[a.len() - 100..].iter().map(|e| e.reward).sum::<f64>() / 100.0;
+        assert!(last > first + 2.0, "first {first}, last {last}");
+        // Every module takes exactly T actions: moves + failed + NOPs = n * T.
+        assert!(a.iter().all(|e| e.moves + e.failed <= 6 * 50));
     }
 
     #[test]
