@@ -95,6 +95,8 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
     let mut last_heard = Instant::now();
     let orphan = Duration::from_millis(args.orphan_timeout_ms);
     let mut welcomed = false;
+    let mut moved = 0u64;
+    let mut clock = rng::stream(cfg.seed, Stream::Aux(0x434C_4F43_0000_0000 | u64::from(me)));
     loop {
         let Some(msg) = t.recv(Duration::from_millis(250))? else {
             // Orphan guard: if the coordinator or the world-server is gone, leave.
@@ -120,6 +122,11 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                     let reply = AgentToWorld::Act { module: me, episode: e, step, action: a as u8 };
                     t.send_hot(Peer::World, &reply.encode())?;
                 }
+                Ok(WorldToAgent::Start { module, episode: e, steps, beta }) if module == me => {
+                    learner.begin_episode(beta);
+                    episode = Some(e);
+                    moved = run_async_episode(&mut t, &cfg, me, e, steps, &mut learner, &mut rng, &mut clock)?;
+                }
                 Ok(other) => tracing::warn!(module = me, ?other, "unexpected frame; ignored"),
                 Err(e) => tracing::warn!(module = me, error = %e, "undecodable frame; ignored"),
             },
@@ -140,7 +147,7 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                             if cfg.algorithm != shared::config::Algorithm::Handcoded {
                                 learner.update(&own, reward);
                             }
-                            send_updated(&mut t, me, e, &learner)?;
+                            send_updated(&mut t, me, e, &learner, moved)?;
                         }
                     }
                     CoordinatorToAgent::PooledUpdate { episode: e, reward, counts } => {
@@ -151,7 +158,7 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                         if cfg.algorithm != shared::config::Algorithm::Handcoded {
                             learner.update(&c, reward);
                         }
-                        send_updated(&mut t, me, e, &learner)?;
+                        send_updated(&mut t, me, e, &learner, moved)?;
                     }
                     CoordinatorToAgent::SavePolicy { path, beta, note } => {
                         let file = learner.policy.to_file(beta, &note);
@@ -169,8 +176,76 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
     }
 }
 
-fn send_updated(t: &mut IpcTransport, me: u32, episode: u32, learner: &Learner) -> Result<()> {
-    let msg = AgentToCoordinator::Updated { module: me, episode, checksum: checksum(learner.policy.as_dyn().params()) };
+fn send_updated(t: &mut IpcTransport, me: u32, episode: u32, learner: &Learner, moved: u64) -> Result<()> {
+    let msg = AgentToCoordinator::Updated { module: me, episode, checksum: checksum(learner.policy.as_dyn().params()), moved };
     t.send_ctrl(Peer::Coordinator, &encode(Direction::AgentToCoordinator, &msg))?;
     Ok(())
+}
+
+/// One asynchronous episode on this module's own clock: `steps` times, wait (the
+/// configured period with jitter, or not at all), ask for the observation, choose, and
+/// send the action; the world applies it when it arrives. Returns how many moved.
+fn run_async_episode(
+    t: &mut IpcTransport,
+    cfg: &RunConfig,
+    me: u32,
+    episode: u32,
+    steps: u32,
+    learner: &mut Learner,
+    rng: &mut shared::rng::Pcg64Mcg,
+    clock: &mut shared::rng::Pcg64Mcg,
+) -> Result<u64> {
+    let spec = cfg.async_clocks();
+    let mut moved = 0;
+    for seq in 0..steps {
+        if spec.period > 0.0 {
+            let jitter = 1.0 + spec.jitter * (2.0 * shared::rng::unit(clock) - 1.0);
+            std::thread::sleep(Duration::from_secs_f64(spec.period * jitter / 1000.0));
+        }
+        t.send_hot(Peer::World, &AgentToWorld::Observe { module: me, episode, seq }.encode())?;
+        let observation = loop {
+            match await_world(t, me)? {
+                WorldToAgent::Observation { episode: e, seq: s, observation, .. } if e == episode && s == seq => break observation,
+                other => tracing::warn!(module = me, ?other, "unexpected frame while waiting for an observation"),
+            }
+        };
+        if observation as usize >= cfg.observation.count() {
+            bail!("observation {observation} out of range");
+        }
+        let a = learner.act(observation, rng);
+        t.send_hot(Peer::World, &AgentToWorld::ActAsync { module: me, episode, seq, action: a as u8 }.encode())?;
+        loop {
+            match await_world(t, me)? {
+                WorldToAgent::ActResult { episode: e, seq: s, moved: m, .. } if e == episode && s == seq => {
+                    moved += u64::from(m);
+                    break;
+                }
+                other => tracing::warn!(module = me, ?other, "unexpected frame while waiting for an action's result"),
+            }
+        }
+    }
+    Ok(moved)
+}
+
+/// The next frame from the world (control messages cannot come mid-episode).
+fn await_world(t: &mut IpcTransport, me: u32) -> Result<WorldToAgent> {
+    let started = std::time::Instant::now();
+    loop {
+        match t.recv(Duration::from_millis(250))? {
+            Some(Incoming::Hot(f)) => match WorldToAgent::decode(&f) {
+                Ok(m) => return Ok(m),
+                Err(e) => tracing::warn!(module = me, error = %e, "undecodable frame; ignored"),
+            },
+            Some(Incoming::Ctrl(bytes)) => match decode::<CoordinatorToAgent>(Direction::CoordinatorToAgent, &bytes) {
+                Ok(CoordinatorToAgent::Shutdown) => bail!("shut down mid-episode"),
+                Ok(other) => tracing::warn!(module = me, ?other, "control message mid-episode ignored"),
+                Err(e) => bail!("bad control message from the coordinator: {e}"),
+            },
+            None => {
+                if started.elapsed() > Duration::from_secs(2) && !t.peer_alive(Peer::World)? {
+                    bail!("orphaned: the world-server went away mid-episode");
+                }
+            }
+        }
+    }
 }

@@ -91,7 +91,10 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
                     if modules != n {
                         bail!("episode {episode} asks for {modules} modules, this world has {n}");
                     }
-                    let done = w.run_sync(episode, beta)?;
+                    let done = match w.cfg.execution {
+                        shared::config::Execution::Sync => w.run_sync(episode, beta)?,
+                        shared::config::Execution::Async => w.run_async(episode, beta)?,
+                    };
                     w.t.send_ctrl(Peer::Coordinator, &encode(Direction::WorldToCoordinator, &done))?;
                 }
                 Ok(CoordinatorToWorld::Shutdown) => return Ok(()),
@@ -148,6 +151,98 @@ impl World {
                 }
             }
             self.publish(episode, step);
+        }
+        Ok(WorldToCoordinator::EpisodeDone {
+            episode,
+            modules: n,
+            sum_x_start: start,
+            sum_x_end: self.lattice.sum_x(),
+            moves,
+            failed,
+            requests,
+        })
+    }
+
+    /// One asynchronous episode: every agent acts on its own clock; each request is
+    /// applied atomically, in arrival order, against the lattice as it is now, and answered
+    /// exactly once. Ends when every module has taken T actions (or at the optional
+    /// wall-clock limit, after which requests are answered as failed moves).
+    fn run_async(&mut self, episode: u32, beta: f64) -> Result<WorldToCoordinator> {
+        self.lattice.clone_from(&self.initial);
+        let start = self.lattice.sum_x();
+        let n = self.lattice.module_count() as u32;
+        let steps = self.cfg.steps;
+        let model = self.cfg.observation;
+        let limit = self.cfg.async_clocks().episode_time_limit_ms;
+        let began = Instant::now();
+        for id in 0..n {
+            self.t.send_hot(Peer::Agent(id), &WorldToAgent::Start { module: id, episode, steps, beta }.encode())?;
+        }
+        let mut taken = vec![0u32; n as usize];
+        let mut next_seq = vec![0u32; n as usize];
+        let mut done = 0u32;
+        let (mut moves, mut failed, mut requests) = (0u64, 0u64, 0u64);
+        let mut last_progress = Instant::now();
+        let mut published = 0u64;
+        while done < n {
+            let Some(msg) = self.t.recv(Duration::from_millis(200))? else {
+                if last_progress.elapsed() > self.turn_timeout {
+                    let silent: Vec<u32> = (0..n).filter(|&i| taken[i as usize] < steps).collect();
+                    bail!("asynchronous episode {episode}: no request for {:?}; modules still owing actions: {silent:?}", self.turn_timeout);
+                }
+                continue;
+            };
+            let Incoming::Hot(f) = msg else {
+                tracing::warn!("control message mid-episode ignored");
+                continue;
+            };
+            let req = match AgentToWorld::decode(&f, Action::COUNT) {
+                Ok(r) => r,
+                Err(e) => {
+                    self.refused += 1;
+                    tracing::warn!(error = %e, "bad request refused");
+                    continue;
+                }
+            };
+            let id = req.module();
+            if id >= n {
+                self.refused += 1;
+                tracing::warn!(id, "request for an unknown module refused");
+                continue;
+            }
+            last_progress = Instant::now();
+            let timed_out = limit > 0 && began.elapsed() > Duration::from_millis(limit);
+            match req {
+                AgentToWorld::Observe { episode: e, seq, .. } if e == episode && seq == next_seq[id as usize] && taken[id as usize] < steps => {
+                    let observation = self.lattice.observe(id, model);
+                    let reply = WorldToAgent::Observation { module: id, episode, seq, observation, beta };
+                    self.t.send_hot(Peer::Agent(id), &reply.encode())?;
+                }
+                AgentToWorld::ActAsync { episode: e, seq, action, .. } if e == episode && seq == next_seq[id as usize] && taken[id as usize] < steps => {
+                    requests += 1;
+                    let action = Action::ALL[action as usize];
+                    let moved = !timed_out && self.lattice.try_move(id, action);
+                    if moved {
+                        moves += 1;
+                    } else if action != Action::Nop {
+                        failed += 1;
+                    }
+                    taken[id as usize] += 1;
+                    next_seq[id as usize] += 1;
+                    if taken[id as usize] == steps {
+                        done += 1;
+                    }
+                    self.t.send_hot(Peer::Agent(id), &WorldToAgent::ActResult { module: id, episode, seq, moved }.encode())?;
+                    if requests / u64::from(n) > published {
+                        published = requests / u64::from(n);
+                        self.publish(episode, published as u32);
+                    }
+                }
+                other => {
+                    self.refused += 1;
+                    tracing::warn!(?other, "out-of-order or duplicate request refused");
+                }
+            }
         }
         Ok(WorldToCoordinator::EpisodeDone {
             episode,

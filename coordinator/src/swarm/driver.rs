@@ -138,11 +138,14 @@ impl Driver {
                 Up::Agent(m) => bail!("unexpected message from an agent mid-episode: {m:?}"),
             }
         };
-        let WorldToCoordinator::EpisodeDone { episode, modules, sum_x_start, sum_x_end, moves, failed, .. } = done else {
+        let WorldToCoordinator::EpisodeDone { episode, modules, sum_x_start, sum_x_end, moves, failed, requests } = done else {
             unreachable!("matched above")
         };
         if episode != e {
             bail!("the world-server finished episode {episode}, expected {e}");
+        }
+        if requests != u64::from(self.n) * u64::from(cfg.steps) {
+            bail!("episode {e}: the world answered {requests} action requests, expected {} x {}", self.n, cfg.steps);
         }
         let reward = (sum_x_end - sum_x_start) as f64 / f64::from(modules);
         self.to_agents(&CoordinatorToAgent::EpisodeEnd { episode: e, reward })?;
@@ -165,17 +168,22 @@ impl Driver {
             self.to_agents(&CoordinatorToAgent::PooledUpdate { episode: e, reward, counts: to_wire(&sum) })?;
         }
         let mut checksums = Vec::with_capacity(self.n as usize);
+        let mut agents_moved = 0u64;
         let mut seen = vec![false; self.n as usize];
         while checksums.len() < self.n as usize {
             match self.next("the agents' updates")? {
-                Up::Agent(AgentToCoordinator::Updated { module, episode, checksum }) if episode == e && module < self.n => {
+                Up::Agent(AgentToCoordinator::Updated { module, episode, checksum, moved }) if episode == e && module < self.n => {
                     if !std::mem::replace(&mut seen[module as usize], true) {
                         checksums.push(checksum);
+                        agents_moved += moved;
                     }
                 }
                 Up::Agent(AgentToCoordinator::Problem { module, message }) => bail!("agent {module}: {message}"),
                 other => bail!("unexpected message while collecting updates: {}", describe(&other)),
             }
+        }
+        if cfg.execution == shared::config::Execution::Async && agents_moved != moves {
+            bail!("episode {e}: the world applied {moves} moves, the agents were told of {agents_moved}");
         }
         if cfg.learning == Learning::Pooled && checksums.windows(2).any(|w| w[0] != w[1]) {
             bail!("pooled learners diverged after episode {e}: their parameters differ");
@@ -227,9 +235,6 @@ fn describe(u: &Up) -> String {
 pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<Summary> {
     if cfg.algorithm == Algorithm::Igaps {
         bail!("IGAPS in the swarm is not implemented yet: use `coordinator train --algorithm igaps`");
-    }
-    if cfg.execution != shared::config::Execution::Sync {
-        bail!("asynchronous execution in the swarm is not implemented yet");
     }
     let lattice = world::format::initial_lattice(&cfg.robot)?;
     let n = lattice.module_count() as u32;

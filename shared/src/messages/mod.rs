@@ -99,6 +99,8 @@ pub mod kind {
     pub const OBSERVE: u32 = 4;
     /// World to agent (asynchronous): your action was applied (a = 1 if it moved).
     pub const ACT_RESULT: u32 = 5;
+    /// World to agent (asynchronous): the episode starts; act on your own clock.
+    pub const START: u32 = 6;
 }
 
 pub(crate) fn frame(kind: u32, module: u32, episode: u32, step: u32, a: u64, b: u64) -> HotFrame {
