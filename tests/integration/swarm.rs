@@ -98,3 +98,45 @@ fn a_killed_agent_stops_the_run_cleanly() {
     assert!(stderr.contains("agent-2") || stderr.contains("agent 2"), "the error names the agent: {stderr}");
     assert_nothing_left(&run_id);
 }
+
+#[test]
+fn the_asynchronous_swarm_learns_and_accounts_for_every_request() {
+    let s = Scratch::new("async");
+    let run_id = unique("async");
+    let out = s.join("out").display().to_string();
+    // The coordinator itself fails the run if any episode's accounting is off (requests
+    // answered != n x T, or moves applied != moves the agents were told of).
+    run(
+        "coordinator",
+        &[
+            "swarm", "--execution", "async", "--modules", "4", "--steps", "20", "--episodes", "400", "--alpha", "0.1",
+            "--beta", "1", "--seed", "3", "--out", &out, "--run-id", &run_id,
+        ],
+    )
+    .ok();
+    let text = std::fs::read_to_string(s.join("out/curve.csv")).expect("curve");
+    let rewards: Vec<f64> = text.lines().skip(1).map(|l| l.split(',').nth(2).expect("reward").parse().expect("number")).collect();
+    assert_eq!(rewards.len(), 400);
+    let first = rewards[..100].iter().sum::<f64>() / 100.0;
+    let last = rewards[300..].iter().sum::<f64>() / 100.0;
+    assert!(last > first + 1.0, "asynchronous swarm did not learn: first {first}, last {last}");
+    assert_nothing_left(&run_id);
+}
+
+#[test]
+fn many_agents_with_no_delay_keep_the_robot_connected() {
+    // A stress test: 20 agents hammering the world-server asynchronously, no delay. The
+    // world-server fails the run if an episode ends with the robot not face-connected, and
+    // the coordinator if the accounting of requests and moves is off.
+    let s = Scratch::new("stress");
+    let run_id = unique("stress");
+    let out = s.join("out").display().to_string();
+    run(
+        "coordinator",
+        &["swarm", "--execution", "async", "--modules", "20", "--steps", "30", "--episodes", "10", "--out", &out, "--run-id", &run_id],
+    )
+    .ok();
+    let text = std::fs::read_to_string(s.join("out/curve.csv")).expect("curve");
+    assert_eq!(text.lines().count(), 11);
+    assert_nothing_left(&run_id);
+}

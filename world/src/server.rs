@@ -109,6 +109,14 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
 }
 
 impl World {
+    /// The invariant every episode must keep: one face-connected robot, no module lost.
+    fn check_whole(&self, episode: u32) -> Result<()> {
+        if self.lattice.module_count() != self.initial.module_count() || !self.lattice.is_connected() {
+            bail!("episode {episode} ended with the robot broken apart: a bug in the rules");
+        }
+        Ok(())
+    }
+
     fn publish(&mut self, episode: u32, step: u32) {
         let frame = StateFrame {
             episode,
@@ -152,6 +160,7 @@ impl World {
             }
             self.publish(episode, step);
         }
+        self.check_whole(episode)?;
         Ok(WorldToCoordinator::EpisodeDone {
             episode,
             modules: n,
@@ -244,6 +253,7 @@ impl World {
                 }
             }
         }
+        self.check_whole(episode)?;
         Ok(WorldToCoordinator::EpisodeDone {
             episode,
             modules: n,
