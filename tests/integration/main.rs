@@ -2,4 +2,5 @@
 //! `coordinator`, `world-server` and `agent` binaries.
 
 mod cli;
+mod experiment;
 mod swarm;

@@ -1,0 +1,453 @@
+//! `coordinator render`: draws one episode of a saved policy.
+//!
+//! The episode is simulated with the in-process engine in synchronous rounds (model.md
+//! section 4) at the policy file's temperature (or `--beta`), without learning, seeded by
+//! `--seed`. The output format follows the extension of `--out`:
+//!
+//! - `.png`: a strip of `--frames` snapshots at evenly spaced timesteps, side by side on
+//!   the same cells (like the seeds' Fig. 1a), so the robot's progress East shows as a
+//!   shift from panel to panel; a dashed red line marks the starting centre of mass and a
+//!   red tick the current one.
+//! - `.gif`: an animation of every round of the episode (`--delay` ms per frame).
+//!
+//! Modules are blue squares, obstacles grey; grid lines are light grey.
+
+use crate::engine::Engine;
+use crate::plot::{register_font, FAMILY};
+use agent::AnyPolicy;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use plotters::prelude::*;
+use shared::config::{Algorithm, BetaSchedule, RunConfig};
+use shared::policy_file::PolicyFile;
+use std::path::{Path, PathBuf};
+use world::{Lattice, Pos};
+
+/// Options of `coordinator render`.
+#[derive(Args, Clone, Debug)]
+pub struct RenderArgs {
+    /// The policy file (policy.bin of a run).
+    #[arg(long, value_name = "FILE")]
+    pub policy: PathBuf,
+    /// Number of modules, as a compact rectangle (default 9, as in the seeds' Fig. 1a).
+    #[arg(long, conflicts_with = "lattice")]
+    pub modules: Option<u32>,
+    /// Initial configuration (and terrain) as a lattice file.
+    #[arg(long, value_name = "FILE")]
+    pub lattice: Option<PathBuf>,
+    /// Rounds of the episode.
+    #[arg(long, default_value_t = 50)]
+    pub steps: u32,
+    /// Seed of the episode's random streams.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Temperature to run the policy at (default: the one saved in the file).
+    #[arg(long)]
+    pub beta: Option<f64>,
+    /// Snapshots in a .png strip.
+    #[arg(long, default_value_t = 6)]
+    pub frames: usize,
+    /// Milliseconds per frame of a .gif.
+    #[arg(long, default_value_t = 120)]
+    pub delay: u32,
+    /// Output file: .png (strip of frames) or .gif (animation).
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    #[error(transparent)]
+    Plot(#[from] crate::plot::PlotError),
+    #[error("{path}: cannot draw: {message}")]
+    Draw { path: String, message: String },
+    #[error("{path}: cannot write: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: GIF encoding failed: {message}")]
+    Gif { path: String, message: String },
+    #[error("the picture would be {w} x {h} pixels, too large")]
+    TooLarge { w: u32, h: u32 },
+}
+
+/// An episode to draw: module positions after each round (index 0: the start).
+#[derive(Clone, Debug)]
+pub struct Trajectory {
+    pub frames: Vec<Vec<Pos>>,
+    pub obstacles: Vec<Pos>,
+    /// The caption's subject, e.g. "llgaps moore2-144".
+    pub title: String,
+}
+
+impl Trajectory {
+    /// Reward so far at frame `t`: centre-of-mass displacement along x.
+    pub fn displacement(&self, t: usize) -> f64 {
+        center_x(&self.frames[t]) - center_x(&self.frames[0])
+    }
+}
+
+fn center_x(p: &[Pos]) -> f64 {
+    if p.is_empty() {
+        0.0
+    } else {
+        p.iter().map(|q| f64::from(q.x)).sum::<f64>() / p.len() as f64
+    }
+}
+
+/// Runs `steps` synchronous rounds of `policy` on `lattice` without learning.
+pub fn simulate(
+    policy: AnyPolicy,
+    lattice: Lattice,
+    steps: u32,
+    seed: u64,
+    beta: f64,
+    title: &str,
+) -> Trajectory {
+    let mut cfg = RunConfig::default();
+    cfg.algorithm = Algorithm::Handcoded; // no updates
+    cfg.observation = policy.as_dyn().observation();
+    cfg.steps = steps;
+    cfg.seed = seed;
+    cfg.episodes = 1;
+    cfg.beta = BetaSchedule::constant(beta);
+    let obstacles = lattice.obstacles().to_vec();
+    let mut engine = Engine::with_policy(&cfg, lattice, policy);
+    let mut frames = vec![engine.lattice.positions().to_vec()];
+    for _ in 0..steps {
+        engine.step_round_for_debug();
+        frames.push(engine.lattice.positions().to_vec());
+    }
+    Trajectory {
+        frames,
+        obstacles,
+        title: title.to_string(),
+    }
+}
+
+/// The cells shown: every module position of the episode with a margin of one cell, and
+/// the obstacles under that stretch.
+fn view(t: &Trajectory) -> (Pos, Pos) {
+    let mut lo = Pos::new(i32::MAX, i32::MAX);
+    let mut hi = Pos::new(i32::MIN, i32::MIN);
+    for p in t.frames.iter().flatten() {
+        lo = Pos::new(lo.x.min(p.x), lo.y.min(p.y));
+        hi = Pos::new(hi.x.max(p.x), hi.y.max(p.y));
+    }
+    lo = Pos::new(lo.x - 1, lo.y - 1);
+    hi = Pos::new(hi.x + 1, hi.y + 1);
+    for o in &t.obstacles {
+        if o.x >= lo.x && o.x <= hi.x {
+            lo.y = lo.y.min(o.y);
+            hi.y = hi.y.max(o.y);
+        }
+    }
+    (lo, hi)
+}
+
+const MODULE: RGBColor = RGBColor(0, 114, 178);
+const MODULE_EDGE: RGBColor = RGBColor(0, 60, 100);
+const OBSTACLE: RGBColor = RGBColor(120, 120, 120);
+const GRID: RGBColor = RGBColor(225, 225, 225);
+const MARK: RGBColor = RGBColor(213, 50, 0);
+
+/// Draws frame `t` of the trajectory into `area` (whose pixel size fits the view at `cs`
+/// pixels per cell below a caption band of `top` pixels).
+fn draw_frame<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    tr: &Trajectory,
+    t: usize,
+    (lo, hi): (Pos, Pos),
+    cs: i32,
+    top: i32,
+    label: &str,
+) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    let cols = hi.x - lo.x + 1;
+    let rows = hi.y - lo.y + 1;
+    let px = |p: Pos| ((p.x - lo.x) * cs + 4, top + (hi.y - p.y) * cs);
+    area.draw(&Text::new(
+        label.to_string(),
+        (4, 4),
+        (FAMILY, 16).into_font().color(&BLACK),
+    ))
+    .map_err(e)?;
+    for c in 0..=cols {
+        area.draw(&PathElement::new(
+            vec![(c * cs + 4, top), (c * cs + 4, top + rows * cs)],
+            GRID,
+        ))
+        .map_err(e)?;
+    }
+    for r in 0..=rows {
+        area.draw(&PathElement::new(
+            vec![(4, top + r * cs), (cols * cs + 4, top + r * cs)],
+            GRID,
+        ))
+        .map_err(e)?;
+    }
+    for o in tr
+        .obstacles
+        .iter()
+        .filter(|o| o.x >= lo.x && o.x <= hi.x && o.y >= lo.y && o.y <= hi.y)
+    {
+        let (x, y) = px(*o);
+        area.draw(&Rectangle::new(
+            [(x, y), (x + cs, y + cs)],
+            OBSTACLE.filled(),
+        ))
+        .map_err(e)?;
+    }
+    for p in &tr.frames[t] {
+        let (x, y) = px(*p);
+        area.draw(&Rectangle::new(
+            [(x + 1, y + 1), (x + cs - 1, y + cs - 1)],
+            MODULE.filled(),
+        ))
+        .map_err(e)?;
+        area.draw(&Rectangle::new(
+            [(x + 1, y + 1), (x + cs - 1, y + cs - 1)],
+            MODULE_EDGE.stroke_width(1),
+        ))
+        .map_err(e)?;
+    }
+    // Centre of mass: start (dashed line) and now (tick below the grid).
+    let cx = |c: f64| ((c - f64::from(lo.x) + 0.5) * f64::from(cs)) as i32 + 4;
+    let x0 = cx(center_x(&tr.frames[0]));
+    let mut y = top;
+    while y < top + rows * cs {
+        area.draw(&PathElement::new(
+            vec![(x0, y), (x0, (y + 5).min(top + rows * cs))],
+            MARK.stroke_width(1),
+        ))
+        .map_err(e)?;
+        y += 9;
+    }
+    let xn = cx(center_x(&tr.frames[t]));
+    let yb = top + rows * cs;
+    area.draw(&Polygon::new(
+        vec![(xn, yb + 2), (xn - 6, yb + 12), (xn + 6, yb + 12)],
+        MARK.filled(),
+    ))
+    .map_err(e)?;
+    Ok(())
+}
+
+/// The frames of a strip of `k` snapshots over `len` frames (evenly spaced, first and last
+/// included).
+pub fn strip_times(len: usize, k: usize) -> Vec<usize> {
+    if len == 0 {
+        return Vec::new();
+    }
+    let k = k.clamp(1, len);
+    if k == 1 {
+        return vec![len - 1];
+    }
+    (0..k)
+        .map(|i| ((i * (len - 1)) as f64 / (k - 1) as f64).round() as usize)
+        .collect()
+}
+
+/// Writes a PNG strip of `k` snapshots.
+pub fn write_strip(tr: &Trajectory, k: usize, path: &Path) -> Result<(), RenderError> {
+    register_font()?;
+    let (lo, hi) = view(tr);
+    let cols = hi.x - lo.x + 1;
+    let rows = hi.y - lo.y + 1;
+    let times = strip_times(tr.frames.len(), k);
+    let k = times.len().max(1) as i32;
+    let cs = (1800 / (k * (cols + 1))).clamp(6, 28);
+    let top = 26;
+    let (pw, ph) = (cols * cs + 12, top + rows * cs + 16);
+    let (w, h) = ((pw * k) as u32, (ph + 34) as u32);
+    if w > 20_000 || h > 20_000 {
+        return Err(RenderError::TooLarge { w, h });
+    }
+    let de = |m: String| RenderError::Draw {
+        path: path.display().to_string(),
+        message: m,
+    };
+    let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| de(x.to_string()))?;
+    let last = tr.frames.len() - 1;
+    let caption = format!(
+        "{}: {} modules, {} rounds, displacement {:+.2} cells East",
+        tr.title,
+        tr.frames[0].len(),
+        last,
+        tr.displacement(last)
+    );
+    root.draw(&Text::new(
+        caption,
+        (6, 6),
+        (FAMILY, 18).into_font().color(&BLACK),
+    ))
+    .map_err(|x| de(x.to_string()))?;
+    let body = root.margin(34, 0, 0, 0);
+    let panels = body.split_evenly((1, k as usize));
+    for (panel, &t) in panels.iter().zip(&times) {
+        draw_frame(
+            panel,
+            tr,
+            t,
+            (lo, hi),
+            cs,
+            top,
+            &format!("t = {t}  ({:+.1})", tr.displacement(t)),
+        )
+        .map_err(de)?;
+    }
+    root.present().map_err(|x| de(x.to_string()))?;
+    Ok(())
+}
+
+/// Writes a GIF animation of every frame.
+pub fn write_gif(tr: &Trajectory, delay_ms: u32, path: &Path) -> Result<(), RenderError> {
+    register_font()?;
+    let (lo, hi) = view(tr);
+    let cols = hi.x - lo.x + 1;
+    let rows = hi.y - lo.y + 1;
+    let cs = (900 / (cols + 1)).clamp(4, 32);
+    let top = 26;
+    let (w, h) = ((cols * cs + 12) as u32, (top + rows * cs + 16) as u32);
+    if w > 4000 || h > 4000 {
+        return Err(RenderError::TooLarge { w, h });
+    }
+    let io = |source| RenderError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let ge = |e: gif::EncodingError| RenderError::Gif {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    let de = |m: String| RenderError::Draw {
+        path: path.display().to_string(),
+        message: m,
+    };
+    let file = std::fs::File::create(path).map_err(io)?;
+    let mut enc =
+        gif::Encoder::new(std::io::BufWriter::new(file), w as u16, h as u16, &[]).map_err(ge)?;
+    enc.set_repeat(gif::Repeat::Infinite).map_err(ge)?;
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    for t in 0..tr.frames.len() {
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+            root.fill(&WHITE).map_err(|x| de(x.to_string()))?;
+            let label = format!(
+                "{}  t = {t}  displacement {:+.2}",
+                tr.title,
+                tr.displacement(t)
+            );
+            draw_frame(&root, tr, t, (lo, hi), cs, top, &label).map_err(de)?;
+            root.present().map_err(|x| de(x.to_string()))?;
+        }
+        let mut frame = gif::Frame::from_rgb_speed(w as u16, h as u16, &buf, 10);
+        let hold = if t + 1 == tr.frames.len() { 10 } else { 1 };
+        frame.delay = ((delay_ms / 10).max(1) * hold).min(u32::from(u16::MAX)) as u16;
+        enc.write_frame(&frame).map_err(ge)?;
+    }
+    Ok(())
+}
+
+/// `coordinator render`.
+pub fn run(args: RenderArgs) -> Result<()> {
+    let pf = PolicyFile::load(&args.policy)
+        .with_context(|| format!("loading policy {}", args.policy.display()))?;
+    let path = args.policy.display().to_string();
+    let policy = AnyPolicy::from_file(&pf, &path).with_context(|| format!("policy {path}"))?;
+    let lattice = match (&args.lattice, args.modules) {
+        (Some(p), _) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("reading lattice file {}", p.display()))?;
+            world::parse_lattice(&text, &p.display().to_string())?
+        }
+        (None, Some(0)) => bail!("--modules: must be at least 1"),
+        (None, Some(n)) => Lattice::rectangle(n),
+        (None, None) => Lattice::rectangle(9),
+    };
+    if args.steps == 0 || args.steps > 10_000 {
+        bail!("--steps: {} is not in 1..=10000", args.steps);
+    }
+    let beta = args.beta.unwrap_or(pf.beta);
+    if !beta.is_finite() || beta < 0.0 {
+        bail!("--beta: {beta} is not a finite number >= 0");
+    }
+    if !lattice.obstacles().is_empty() && pf.observation != shared::ObservationModel::Moore3 {
+        tracing::warn!(
+            "the policy observes {} and cannot tell obstacles from empty cells",
+            pf.observation.name()
+        );
+    }
+    let what = match &pf.representation {
+        shared::policy_file::Representation::Table => {
+            format!("table policy ({})", pf.observation.name())
+        }
+        shared::policy_file::Representation::Features { set } => {
+            format!("log-linear policy ({set})")
+        }
+        shared::policy_file::Representation::Deterministic => "hand-coded policy".to_string(),
+    };
+    let tr = simulate(policy, lattice, args.steps, args.seed, beta, &what);
+    let ext = args
+        .out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("creating {}", parent.display()))?;
+    }
+    match ext.as_deref() {
+        Some("png") => write_strip(&tr, args.frames, &args.out)?,
+        Some("gif") => write_gif(&tr, args.delay, &args.out)?,
+        _ => bail!(
+            "--out {}: the extension must be .png or .gif",
+            args.out.display()
+        ),
+    }
+    println!(
+        "rendered {} rounds of {} modules: displacement {:+.2} cells East -> {}",
+        args.steps,
+        tr.frames[0].len(),
+        tr.displacement(tr.frames.len() - 1),
+        args.out.display()
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn strip_times_are_even_and_include_both_ends() {
+        assert_eq!(strip_times(51, 6), vec![0, 10, 20, 30, 40, 50]);
+        assert_eq!(strip_times(3, 6), vec![0, 1, 2]);
+        assert_eq!(strip_times(5, 1), vec![4]);
+        assert!(strip_times(0, 3).is_empty());
+    }
+
+    #[test]
+    fn the_hand_coded_policy_renders_to_png_and_gif() {
+        let p = AnyPolicy::Fixed(agent::handcoded::policy(shared::ObservationModel::Moore2));
+        let tr = simulate(p, Lattice::rectangle(6), 12, 3, 1.0, "hand-coded");
+        assert_eq!(tr.frames.len(), 13);
+        assert!(tr.displacement(12) > 0.0);
+        let dir =
+            std::env::temp_dir().join(format!("coordinator-render-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("tmp");
+        write_strip(&tr, 4, &dir.join("s.png")).expect("png");
+        write_gif(&tr, 100, &dir.join("a.gif")).expect("gif");
+        let gif = std::fs::read(dir.join("a.gif")).expect("gif file");
+        assert_eq!(&gif[..6], b"GIF89a");
+        assert!(
+            std::fs::metadata(dir.join("s.png"))
+                .expect("png file")
+                .len()
+                > 1000
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
