@@ -108,22 +108,22 @@ impl Defaults {
         match name {
             ExperimentName::Fig2a => Defaults {
                 runs: 10,
-                episodes: 4000,
+                episodes: 10_000,
                 modules: vec![6],
             },
             ExperimentName::Fig2b => Defaults {
                 runs: 10,
-                episodes: 6000,
+                episodes: 20_000,
                 modules: vec![4, 6, 8, 10, 12, 15, 20],
             },
             ExperimentName::Large => Defaults {
                 runs: 10,
-                episodes: 10_000,
+                episodes: 20_000,
                 modules: vec![20, 70],
             },
             ExperimentName::Obstacles => Defaults {
                 runs: 10,
-                episodes: 6000,
+                episodes: 10_000,
                 modules: vec![],
             },
         }

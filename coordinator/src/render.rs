@@ -442,6 +442,14 @@ mod tests {
         write_gif(&tr, 100, &dir.join("a.gif")).expect("gif");
         let gif = std::fs::read(dir.join("a.gif")).expect("gif file");
         assert_eq!(&gif[..6], b"GIF89a");
+        let mut dec = gif::DecodeOptions::new()
+            .read_info(gif.as_slice())
+            .expect("decodes");
+        let mut frames = 0;
+        while dec.read_next_frame().expect("frame decodes").is_some() {
+            frames += 1;
+        }
+        assert_eq!(frames, 13);
         assert!(
             std::fs::metadata(dir.join("s.png"))
                 .expect("png file")
