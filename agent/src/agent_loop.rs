@@ -99,8 +99,11 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
     let mut clock = rng::stream(cfg.seed, Stream::Aux(0x434C_4F43_0000_0000 | u64::from(me)));
     loop {
         let Some(msg) = t.recv(Duration::from_millis(250))? else {
-            // Orphan guard: if the coordinator or the world-server is gone, leave.
-            if last_heard.elapsed() > orphan && !(t.peer_alive(Peer::Coordinator)? && t.peer_alive(Peer::World)?) {
+            // Orphan guard: if the coordinator (or, once an episode has run, the
+            // world-server) is gone, leave. Before the first turn the world-server may
+            // still be starting.
+            let world_gone = episode.is_some() && !t.peer_alive(Peer::World)?;
+            if last_heard.elapsed() > orphan && (world_gone || !t.peer_alive(Peer::Coordinator)?) {
                 tracing::warn!(module = me, "coordinator or world-server gone; exiting");
                 bail!("orphaned: the coordinator or the world-server went away");
             }
