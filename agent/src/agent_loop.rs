@@ -14,7 +14,11 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 #[derive(clap::Parser, Debug, Clone)]
-#[command(name = "agent", version, about = "One learning module of the swarm (started by the coordinator)")]
+#[command(
+    name = "agent",
+    version,
+    about = "One learning module of the swarm (started by the coordinator)"
+)]
 pub struct AgentArgs {
     /// The run's id: its iceoryx2 namespace.
     #[arg(long)]
@@ -66,7 +70,8 @@ pub fn checksum(params: &[f64]) -> u64 {
 }
 
 pub fn run_agent(args: &AgentArgs) -> Result<()> {
-    let cfg = RunConfig::load(&args.config).with_context(|| format!("loading {}", args.config.display()))?;
+    let cfg = RunConfig::load(&args.config)
+        .with_context(|| format!("loading {}", args.config.display()))?;
     let me = args.module;
     if me >= args.agents {
         bail!("--module {me} is not below --agents {}", args.agents);
@@ -74,19 +79,30 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
     let policy = match &args.policy {
         Some(p) => {
             let f = shared::policy_file::PolicyFile::load(p)?;
-            f.expect_shape(cfg.observation, shared::Action::COUNT as u16, &p.display().to_string())?;
+            f.expect_shape(
+                cfg.observation,
+                shared::Action::COUNT as u16,
+                &p.display().to_string(),
+            )?;
             crate::AnyPolicy::from_file(&f, &p.display().to_string())?
         }
         None => crate::init::initial_policy(&cfg)?,
     };
     let observations = cfg.observation.count();
     let layout = shared::messages::layout_for(&args.run_id, args.agents, &cfg);
-    let mut t = IpcTransport::open(&layout, Peer::Agent(me), &IpcOptions::default()).context("opening the agent's endpoint")?;
+    let mut t = IpcTransport::open(&layout, Peer::Agent(me), &IpcOptions::default())
+        .context("opening the agent's endpoint")?;
     if !t.wait_connected(Peer::Coordinator, Duration::from_secs(20))? {
         bail!("the coordinator of run {} is not there", args.run_id);
     }
-    let hello = AgentToCoordinator::Hello { module: me, pid: std::process::id() };
-    t.send_ctrl(Peer::Coordinator, &encode(Direction::AgentToCoordinator, &hello))?;
+    let hello = AgentToCoordinator::Hello {
+        module: me,
+        pid: std::process::id(),
+    };
+    t.send_ctrl(
+        Peer::Coordinator,
+        &encode(Direction::AgentToCoordinator, &hello),
+    )?;
 
     let beta0 = cfg.beta.at(0, cfg.episodes);
     let mut learner = Learner::new(policy, cfg.alpha, beta0);
@@ -112,9 +128,19 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
         last_heard = Instant::now();
         match msg {
             Incoming::Hot(f) => match WorldToAgent::decode(&f) {
-                Ok(WorldToAgent::YourTurn { module, episode: e, step, observation, beta }) => {
+                Ok(WorldToAgent::YourTurn {
+                    module,
+                    episode: e,
+                    step,
+                    observation,
+                    beta,
+                }) => {
                     if module != me || observation as usize >= observations {
-                        tracing::warn!(module = me, ?f, "turn frame not for me or out of range; ignored");
+                        tracing::warn!(
+                            module = me,
+                            ?f,
+                            "turn frame not for me or out of range; ignored"
+                        );
                         continue;
                     }
                     if episode != Some(e) {
@@ -122,13 +148,32 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                         episode = Some(e);
                     }
                     let a = learner.act(observation, &mut rng);
-                    let reply = AgentToWorld::Act { module: me, episode: e, step, action: a as u8 };
+                    let reply = AgentToWorld::Act {
+                        module: me,
+                        episode: e,
+                        step,
+                        action: a as u8,
+                    };
                     t.send_hot(Peer::World, &reply.encode())?;
                 }
-                Ok(WorldToAgent::Start { module, episode: e, steps, beta }) if module == me => {
+                Ok(WorldToAgent::Start {
+                    module,
+                    episode: e,
+                    steps,
+                    beta,
+                }) if module == me => {
                     learner.begin_episode(beta);
                     episode = Some(e);
-                    moved = run_async_episode(&mut t, &cfg, me, e, steps, &mut learner, &mut rng, &mut clock)?;
+                    moved = run_async_episode(
+                        &mut t,
+                        &cfg,
+                        me,
+                        e,
+                        steps,
+                        &mut learner,
+                        &mut rng,
+                        &mut clock,
+                    )?;
                 }
                 Ok(other) => tracing::warn!(module = me, ?other, "unexpected frame; ignored"),
                 Err(e) => tracing::warn!(module = me, error = %e, "undecodable frame; ignored"),
@@ -143,8 +188,15 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                     CoordinatorToAgent::EpisodeEnd { episode: e, reward } => {
                         if cfg.learning == shared::config::Learning::Pooled {
                             let counts = to_wire(&learner.episode_counts());
-                            let msg = AgentToCoordinator::Counts { module: me, episode: e, counts };
-                            t.send_ctrl(Peer::Coordinator, &encode(Direction::AgentToCoordinator, &msg))?;
+                            let msg = AgentToCoordinator::Counts {
+                                module: me,
+                                episode: e,
+                                counts,
+                            };
+                            t.send_ctrl(
+                                Peer::Coordinator,
+                                &encode(Direction::AgentToCoordinator, &msg),
+                            )?;
                         } else {
                             let own = learner.episode_counts();
                             if cfg.algorithm != shared::config::Algorithm::Handcoded {
@@ -153,7 +205,11 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                             send_updated(&mut t, me, e, &learner, moved)?;
                         }
                     }
-                    CoordinatorToAgent::PooledUpdate { episode: e, reward, counts } => {
+                    CoordinatorToAgent::PooledUpdate {
+                        episode: e,
+                        reward,
+                        counts,
+                    } => {
                         let c = from_wire(counts);
                         if let Err(why) = c.validate(observations, shared::Action::COUNT) {
                             bail!("pooled counters of episode {e} refused: {why}");
@@ -167,7 +223,10 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                         let file = learner.policy.to_file(beta, &note);
                         file.save(std::path::Path::new(&path))?;
                         let msg = AgentToCoordinator::Saved { module: me, path };
-                        t.send_ctrl(Peer::Coordinator, &encode(Direction::AgentToCoordinator, &msg))?;
+                        t.send_ctrl(
+                            Peer::Coordinator,
+                            &encode(Direction::AgentToCoordinator, &msg),
+                        )?;
                     }
                     CoordinatorToAgent::Shutdown => {
                         tracing::debug!(module = me, welcomed, "shutdown");
@@ -179,9 +238,23 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
     }
 }
 
-fn send_updated(t: &mut IpcTransport, me: u32, episode: u32, learner: &Learner, moved: u64) -> Result<()> {
-    let msg = AgentToCoordinator::Updated { module: me, episode, checksum: checksum(learner.policy.as_dyn().params()), moved };
-    t.send_ctrl(Peer::Coordinator, &encode(Direction::AgentToCoordinator, &msg))?;
+fn send_updated(
+    t: &mut IpcTransport,
+    me: u32,
+    episode: u32,
+    learner: &Learner,
+    moved: u64,
+) -> Result<()> {
+    let msg = AgentToCoordinator::Updated {
+        module: me,
+        episode,
+        checksum: checksum(learner.policy.as_dyn().params()),
+        moved,
+    };
+    t.send_ctrl(
+        Peer::Coordinator,
+        &encode(Direction::AgentToCoordinator, &msg),
+    )?;
     Ok(())
 }
 
@@ -205,25 +278,60 @@ fn run_async_episode(
             let jitter = 1.0 + spec.jitter * (2.0 * shared::rng::unit(clock) - 1.0);
             std::thread::sleep(Duration::from_secs_f64(spec.period * jitter / 1000.0));
         }
-        t.send_hot(Peer::World, &AgentToWorld::Observe { module: me, episode, seq }.encode())?;
+        t.send_hot(
+            Peer::World,
+            &AgentToWorld::Observe {
+                module: me,
+                episode,
+                seq,
+            }
+            .encode(),
+        )?;
         let observation = loop {
             match await_world(t, me)? {
-                WorldToAgent::Observation { episode: e, seq: s, observation, .. } if e == episode && s == seq => break observation,
-                other => tracing::warn!(module = me, ?other, "unexpected frame while waiting for an observation"),
+                WorldToAgent::Observation {
+                    episode: e,
+                    seq: s,
+                    observation,
+                    ..
+                } if e == episode && s == seq => break observation,
+                other => tracing::warn!(
+                    module = me,
+                    ?other,
+                    "unexpected frame while waiting for an observation"
+                ),
             }
         };
         if observation as usize >= cfg.observation.count() {
             bail!("observation {observation} out of range");
         }
         let a = learner.act(observation, rng);
-        t.send_hot(Peer::World, &AgentToWorld::ActAsync { module: me, episode, seq, action: a as u8 }.encode())?;
+        t.send_hot(
+            Peer::World,
+            &AgentToWorld::ActAsync {
+                module: me,
+                episode,
+                seq,
+                action: a as u8,
+            }
+            .encode(),
+        )?;
         loop {
             match await_world(t, me)? {
-                WorldToAgent::ActResult { episode: e, seq: s, moved: m, .. } if e == episode && s == seq => {
+                WorldToAgent::ActResult {
+                    episode: e,
+                    seq: s,
+                    moved: m,
+                    ..
+                } if e == episode && s == seq => {
                     moved += u64::from(m);
                     break;
                 }
-                other => tracing::warn!(module = me, ?other, "unexpected frame while waiting for an action's result"),
+                other => tracing::warn!(
+                    module = me,
+                    ?other,
+                    "unexpected frame while waiting for an action's result"
+                ),
             }
         }
     }
@@ -239,11 +347,15 @@ fn await_world(t: &mut IpcTransport, me: u32) -> Result<WorldToAgent> {
                 Ok(m) => return Ok(m),
                 Err(e) => tracing::warn!(module = me, error = %e, "undecodable frame; ignored"),
             },
-            Some(Incoming::Ctrl(bytes)) => match decode::<CoordinatorToAgent>(Direction::CoordinatorToAgent, &bytes) {
-                Ok(CoordinatorToAgent::Shutdown) => bail!("shut down mid-episode"),
-                Ok(other) => tracing::warn!(module = me, ?other, "control message mid-episode ignored"),
-                Err(e) => bail!("bad control message from the coordinator: {e}"),
-            },
+            Some(Incoming::Ctrl(bytes)) => {
+                match decode::<CoordinatorToAgent>(Direction::CoordinatorToAgent, &bytes) {
+                    Ok(CoordinatorToAgent::Shutdown) => bail!("shut down mid-episode"),
+                    Ok(other) => {
+                        tracing::warn!(module = me, ?other, "control message mid-episode ignored")
+                    }
+                    Err(e) => bail!("bad control message from the coordinator: {e}"),
+                }
+            }
             None => {
                 if started.elapsed() > Duration::from_secs(2) && !t.peer_alive(Peer::World)? {
                     bail!("orphaned: the world-server went away mid-episode");

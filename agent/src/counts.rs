@@ -80,7 +80,10 @@ impl Counts {
             .iter()
             .map(|&o| {
                 let i = o as usize * self.actions;
-                self.n[i..i + self.actions].iter().map(|&c| u64::from(c)).sum::<u64>()
+                self.n[i..i + self.actions]
+                    .iter()
+                    .map(|&c| u64::from(c))
+                    .sum::<u64>()
             })
             .sum()
     }
@@ -107,7 +110,10 @@ impl SparseCounts {
     /// Checks the shape against a policy's (for counters that came over the wire).
     pub fn validate(&self, observations: usize, actions: usize) -> Result<(), String> {
         if self.actions as usize != actions {
-            return Err(format!("counters for {} actions, policy has {actions}", self.actions));
+            return Err(format!(
+                "counters for {} actions, policy has {actions}",
+                self.actions
+            ));
         }
         if self.counts.len() != self.obs.len() * actions {
             return Err("counter rows do not match the observation list".into());
@@ -116,13 +122,19 @@ impl SparseCounts {
             return Err("observations not in increasing order".into());
         }
         if self.obs.last().is_some_and(|&o| o as usize >= observations) {
-            return Err(format!("observation out of range (policy has {observations})"));
+            return Err(format!(
+                "observation out of range (policy has {observations})"
+            ));
         }
         Ok(())
     }
 
     /// The sum of several modules' counters, in canonical form.
-    pub fn sum<'a>(parts: impl IntoIterator<Item = &'a SparseCounts>, observations: usize, actions: usize) -> SparseCounts {
+    pub fn sum<'a>(
+        parts: impl IntoIterator<Item = &'a SparseCounts>,
+        observations: usize,
+        actions: usize,
+    ) -> SparseCounts {
         let mut c = Counts::new(observations, actions);
         for p in parts {
             c.add(p);

@@ -60,7 +60,12 @@ pub struct FeatureSet {
 
 impl FeatureSet {
     /// The set of `patterns` x `actions` (feature k = pattern k / actions, action k % actions).
-    pub fn from_patterns(name: &str, observation: ObservationModel, actions: usize, patterns: &[Pattern]) -> FeatureSet {
+    pub fn from_patterns(
+        name: &str,
+        observation: ObservationModel,
+        actions: usize,
+        patterns: &[Pattern],
+    ) -> FeatureSet {
         let n_obs = observation.count();
         let mut start = Vec::with_capacity(n_obs * actions + 1);
         let mut index = Vec::new();
@@ -122,7 +127,7 @@ impl FeatureSet {
 
 /// Masks (bit i = Moore direction i: N=0 NE=1 E=2 SE=3 S=4 SW=5 W=6 NW=7).
 pub const SIDES: [u8; 4] = [
-    1 << 7 | 1 | 1 << 1,     // N side: NW N NE
+    1 << 7 | 1 | 1 << 1,      // N side: NW N NE
     1 << 1 | 1 << 2 | 1 << 3, // E side: NE E SE
     1 << 3 | 1 << 4 | 1 << 5, // S side: SE S SW
     1 << 5 | 1 << 6 | 1 << 7, // W side: SW W NW
@@ -162,14 +167,24 @@ fn moore3_patterns() -> Vec<Pattern> {
 }
 
 /// Names of the shipped feature sets.
-pub const NAMES: &[&str] = &["moore2-144", "moore3-288", "indicators-moore2", "indicators-moore3", "indicators-vonneumann"];
+pub const NAMES: &[&str] = &[
+    "moore2-144",
+    "moore3-288",
+    "indicators-moore2",
+    "indicators-moore3",
+    "indicators-vonneumann",
+];
 
 /// A shipped feature set by name.
 pub fn by_name(name: &str) -> Option<FeatureSet> {
     let a = shared::Action::COUNT;
     Some(match name {
-        "moore2-144" => FeatureSet::from_patterns(name, ObservationModel::Moore2, a, &seed_patterns()),
-        "moore3-288" => FeatureSet::from_patterns(name, ObservationModel::Moore3, a, &moore3_patterns()),
+        "moore2-144" => {
+            FeatureSet::from_patterns(name, ObservationModel::Moore2, a, &seed_patterns())
+        }
+        "moore3-288" => {
+            FeatureSet::from_patterns(name, ObservationModel::Moore3, a, &moore3_patterns())
+        }
         "indicators-moore2" => FeatureSet::indicators(ObservationModel::Moore2, a),
         "indicators-moore3" => FeatureSet::indicators(ObservationModel::Moore3, a),
         "indicators-vonneumann" => FeatureSet::indicators(ObservationModel::VonNeumann, a),

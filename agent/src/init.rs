@@ -23,13 +23,16 @@ pub enum InitError {
 pub fn initial_policy(cfg: &RunConfig) -> Result<AnyPolicy, InitError> {
     let obs = cfg.observation;
     Ok(match cfg.algorithm {
-        Algorithm::Gaps | Algorithm::Igaps => AnyPolicy::Table(TablePolicy::zeros(obs, Action::COUNT)),
+        Algorithm::Gaps | Algorithm::Igaps => {
+            AnyPolicy::Table(TablePolicy::zeros(obs, Action::COUNT))
+        }
         Algorithm::Llgaps => {
             let name = cfg
                 .features
                 .clone()
                 .unwrap_or_else(|| crate::features::default_for(obs).to_string());
-            let fs = crate::features::by_name(&name).ok_or(InitError::UnknownFeatures(name.clone()))?;
+            let fs =
+                crate::features::by_name(&name).ok_or(InitError::UnknownFeatures(name.clone()))?;
             if fs.observation != obs {
                 return Err(InitError::FeatureMismatch {
                     set: name,

@@ -3,11 +3,11 @@
 //! The same code runs inside the in-process engine (all modules in one process) and inside
 //! each `agent` process of the distributed swarm.
 
+pub mod agent_loop;
 pub mod counts;
 pub mod features;
 pub mod handcoded;
 pub mod init;
-pub mod agent_loop;
 pub mod learner;
 pub mod policy;
 pub mod sampler;

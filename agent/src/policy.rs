@@ -122,7 +122,12 @@ impl Policy for LogLinearPolicy {
     }
     fn preferences(&self, o: u32, out: &mut [f64]) {
         for (a, v) in out.iter_mut().enumerate() {
-            *v = self.features.active(o, a).iter().map(|&k| self.theta[k as usize]).sum();
+            *v = self
+                .features
+                .active(o, a)
+                .iter()
+                .map(|&k| self.theta[k as usize])
+                .sum();
         }
     }
     fn gaps_step(&mut self, counts: &SparseCounts, beta: f64, scale: f64) {
@@ -255,10 +260,16 @@ impl AnyPolicy {
                 for (o, row) in f.params.chunks(a).enumerate() {
                     let ones = row.iter().filter(|&&v| v == 1.0).count();
                     let zeros = row.iter().filter(|&&v| v == 0.0).count();
-                    let Some(c) = row.iter().position(|&v| v == 1.0).filter(|_| ones == 1 && zeros == a - 1) else {
+                    let Some(c) = row
+                        .iter()
+                        .position(|&v| v == 1.0)
+                        .filter(|_| ones == 1 && zeros == a - 1)
+                    else {
                         return Err(PolicyFileError::Mismatch {
                             path: path.to_string(),
-                            detail: format!("deterministic policy: row of observation {o} is not one-hot"),
+                            detail: format!(
+                                "deterministic policy: row of observation {o} is not one-hot"
+                            ),
                         });
                     };
                     choice.push(c as u8);
@@ -266,10 +277,11 @@ impl AnyPolicy {
                 Ok(AnyPolicy::Fixed(FixedPolicy::new(f.observation, a, choice)))
             }
             Representation::Features { set } => {
-                let fs = crate::features::by_name(set).ok_or_else(|| PolicyFileError::Mismatch {
-                    path: path.to_string(),
-                    detail: format!("unknown feature set {set:?}"),
-                })?;
+                let fs =
+                    crate::features::by_name(set).ok_or_else(|| PolicyFileError::Mismatch {
+                        path: path.to_string(),
+                        detail: format!("unknown feature set {set:?}"),
+                    })?;
                 if fs.len() != f.params.len()
                     || fs.observation != f.observation
                     || fs.actions != usize::from(f.actions)
@@ -356,7 +368,10 @@ mod tests {
             let numeric =
                 (log_likelihood(&plus, &c, beta) - log_likelihood(&minus, &c, beta)) / (2.0 * h);
             let analytic = (q.theta[k] - p.theta[k]) * beta;
-            assert!((numeric - analytic).abs() < 1e-6, "param {k}: {numeric} vs {analytic}");
+            assert!(
+                (numeric - analytic).abs() < 1e-6,
+                "param {k}: {numeric} vs {analytic}"
+            );
         }
     }
 
@@ -368,7 +383,13 @@ mod tests {
             *t = ((i * 13 % 7) as f64 - 3.0) * 0.2;
         }
         let mut c = Counts::new(256, 9);
-        for (o, a) in [(0b111, 1), (0b1110_0000, 4), (255, 8), (0, 2), (0b0001_1100, 3)] {
+        for (o, a) in [
+            (0b111, 1),
+            (0b1110_0000, 4),
+            (255, 8),
+            (0, 2),
+            (0b0001_1100, 3),
+        ] {
             c.record(o, a);
         }
         let c = c.to_sparse();
@@ -384,7 +405,10 @@ mod tests {
             let numeric =
                 (log_likelihood(&plus, &c, beta) - log_likelihood(&minus, &c, beta)) / (2.0 * h);
             let analytic = (q.theta[k] - p.theta[k]) * beta;
-            assert!((numeric - analytic).abs() < 1e-6, "feature {k}: {numeric} vs {analytic}");
+            assert!(
+                (numeric - analytic).abs() < 1e-6,
+                "feature {k}: {numeric} vs {analytic}"
+            );
         }
     }
 

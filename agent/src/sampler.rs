@@ -36,7 +36,12 @@ impl Sampler {
 
     /// An action for observation `o` drawn from `policy` with one 53-bit uniform draw.
     #[inline]
-    pub fn sample<R: RngCore + ?Sized>(&mut self, policy: &dyn Policy, o: u32, rng: &mut R) -> usize {
+    pub fn sample<R: RngCore + ?Sized>(
+        &mut self,
+        policy: &dyn Policy,
+        o: u32,
+        rng: &mut R,
+    ) -> usize {
         let a = self.actions;
         let row = o as usize * a;
         if !self.valid[o as usize] {

@@ -3,8 +3,14 @@ use coordinator::engine::Engine;
 use shared::config::{Algorithm, RunConfig};
 
 fn main() {
-    let n: u32 = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(6);
-    let steps: u32 = std::env::args().nth(2).and_then(|s| s.parse().ok()).unwrap_or(12);
+    let n: u32 = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(6);
+    let steps: u32 = std::env::args()
+        .nth(2)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(12);
     let mut cfg = RunConfig::default();
     cfg.algorithm = Algorithm::Handcoded;
     cfg.robot.modules = Some(n);
@@ -14,6 +20,9 @@ fn main() {
     // Run single-round episodes without resetting: step the engine's lattice by hand.
     for t in 0..steps {
         let r = e.step_round_for_debug();
-        println!("round {t}: moved {r}\n{}", world::format::to_text(&e.lattice));
+        println!(
+            "round {t}: moved {r}\n{}",
+            world::format::to_text(&e.lattice)
+        );
     }
 }

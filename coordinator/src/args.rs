@@ -2,7 +2,9 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use shared::config::{Algorithm, AsyncSpec, BetaSchedule, Execution, IgapsSchedule, Learning, RobotSpec, RunConfig};
+use shared::config::{
+    Algorithm, AsyncSpec, BetaSchedule, Execution, IgapsSchedule, Learning, RobotSpec, RunConfig,
+};
 use shared::ObservationModel;
 use std::path::PathBuf;
 
@@ -89,7 +91,8 @@ impl RunArgs {
     /// The configuration these options describe.
     pub fn to_config(&self) -> Result<RunConfig> {
         let mut c = match &self.config {
-            Some(p) => RunConfig::load(p).with_context(|| format!("loading configuration {}", p.display()))?,
+            Some(p) => RunConfig::load(p)
+                .with_context(|| format!("loading configuration {}", p.display()))?,
             None => RunConfig::default(),
         };
         if let Some(a) = self.algorithm {
@@ -102,13 +105,22 @@ impl RunArgs {
         }
         let mut lattice_has_obstacles = false;
         if let Some(n) = self.modules {
-            c.robot = RobotSpec { modules: Some(n), lattice: None, lattice_file: None };
+            c.robot = RobotSpec {
+                modules: Some(n),
+                lattice: None,
+                lattice_file: None,
+            };
         }
         if let Some(p) = &self.lattice {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading lattice file {}", p.display()))?;
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("reading lattice file {}", p.display()))?;
             let l = world::parse_lattice(&text, &p.display().to_string())?;
             lattice_has_obstacles = !l.obstacles().is_empty();
-            c.robot = RobotSpec { modules: None, lattice: Some(text), lattice_file: Some(p.display().to_string()) };
+            c.robot = RobotSpec {
+                modules: None,
+                lattice: Some(text),
+                lattice_file: Some(p.display().to_string()),
+            };
         }
         if let Some(v) = self.episodes {
             c.episodes = v;
@@ -164,13 +176,22 @@ impl RunArgs {
             let target = world::format::initial_lattice(&c.robot)?.module_count() as u32;
             let sizes = match &self.igaps_sizes {
                 Some(s) => s.clone(),
-                None => c.igaps.as_ref().map(|s| s.sizes.clone()).unwrap_or_else(|| default_stage_sizes(target)),
+                None => c
+                    .igaps
+                    .as_ref()
+                    .map(|s| s.sizes.clone())
+                    .unwrap_or_else(|| default_stage_sizes(target)),
             };
             if sizes.last() != Some(&target) {
-                bail!("--igaps-sizes: the last stage must be the target size {target}, got {sizes:?}");
+                bail!(
+                    "--igaps-sizes: the last stage must be the target size {target}, got {sizes:?}"
+                );
             }
             let default = default_igaps(c.episodes, sizes.clone());
-            c.igaps = Some(IgapsSchedule { sizes, ..c.igaps.clone().unwrap_or(default) });
+            c.igaps = Some(IgapsSchedule {
+                sizes,
+                ..c.igaps.clone().unwrap_or(default)
+            });
         }
         c.validate()?;
         Ok(c)

@@ -68,13 +68,17 @@ impl Engine {
             Learning::Pooled => 1,
             Learning::Independent => n as usize,
         };
-        let learners = (0..count).map(|_| Learner::new(policy.clone(), cfg.alpha, beta)).collect();
+        let learners = (0..count)
+            .map(|_| Learner::new(policy.clone(), cfg.alpha, beta))
+            .collect();
         Engine {
             cfg: cfg.clone(),
             lattice: initial.clone(),
             initial,
             learners,
-            module_rngs: (0..n).map(|i| rng::stream(cfg.seed, Stream::Module(i))).collect(),
+            module_rngs: (0..n)
+                .map(|i| rng::stream(cfg.seed, Stream::Module(i)))
+                .collect(),
             world_rng: rng::stream(cfg.seed, Stream::World),
             order: (0..n).collect(),
             episode: 0,
@@ -178,7 +182,8 @@ impl Engine {
         let period = clocks.period.max(1e-9);
         let delay = clocks.observation_delay;
         // (time as ordered bits, sequence, module, is_act)
-        let mut heap: BinaryHeap<Reverse<(u64, u64, u32, bool)>> = BinaryHeap::with_capacity(2 * n as usize);
+        let mut heap: BinaryHeap<Reverse<(u64, u64, u32, bool)>> =
+            BinaryHeap::with_capacity(2 * n as usize);
         let mut seq = 0u64;
         let key = |t: f64| t.to_bits(); // t >= 0: bit order is numeric order
         for id in 0..n {
@@ -325,6 +330,9 @@ mod tests {
             e.run_episode();
         }
         assert_eq!(e.learners.len(), 4);
-        assert_ne!(e.policy_of(0).as_dyn().params(), e.policy_of(1).as_dyn().params());
+        assert_ne!(
+            e.policy_of(0).as_dyn().params(),
+            e.policy_of(1).as_dyn().params()
+        );
     }
 }

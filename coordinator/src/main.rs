@@ -7,7 +7,11 @@ use coordinator::output::RunDir;
 use std::path::PathBuf;
 
 #[derive(Parser)]
-#[command(name = "coordinator", version, about = "Distributed reinforcement learning for self-reconfiguring modular robots")]
+#[command(
+    name = "coordinator",
+    version,
+    about = "Distributed reinforcement learning for self-reconfiguring modular robots"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -44,7 +48,9 @@ enum Command {
 
 fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     match run(Cli::parse()) {
@@ -61,9 +67,16 @@ fn run(cli: Cli) -> Result<()> {
         Command::Swarm { run, out, run_id } => {
             let cfg = run.to_config()?;
             let dir = RunDir::create(&out)?;
-            let opts = coordinator::swarm::SwarmOptions { run_id, ..Default::default() };
+            let opts = coordinator::swarm::SwarmOptions {
+                run_id,
+                ..Default::default()
+            };
             let summary = coordinator::swarm::run_swarm(&cfg, &dir, &opts)?;
-            summary.print(&format!("swarm {} ({} agent processes)", cfg.algorithm.name(), world::format::initial_lattice(&cfg.robot)?.module_count()));
+            summary.print(&format!(
+                "swarm {} ({} agent processes)",
+                cfg.algorithm.name(),
+                world::format::initial_lattice(&cfg.robot)?.module_count()
+            ));
             println!("  outputs in {}", out.display());
             Ok(())
         }
@@ -71,7 +84,11 @@ fn run(cli: Cli) -> Result<()> {
             let cfg = run.to_config()?;
             let dir = RunDir::create(&out)?;
             let summary = coordinator::train::train(&cfg, &dir)?;
-            summary.print(&format!("train {} ({} modules)", cfg.algorithm.name(), world::format::initial_lattice(&cfg.robot)?.module_count()));
+            summary.print(&format!(
+                "train {} ({} modules)",
+                cfg.algorithm.name(),
+                world::format::initial_lattice(&cfg.robot)?.module_count()
+            ));
             println!("  outputs in {}", out.display());
             Ok(())
         }

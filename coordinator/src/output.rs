@@ -13,8 +13,11 @@ pub struct RunDir {
 
 impl RunDir {
     pub fn create(dir: &Path) -> Result<RunDir> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating output directory {}", dir.display()))?;
-        Ok(RunDir { dir: dir.to_path_buf() })
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating output directory {}", dir.display()))?;
+        Ok(RunDir {
+            dir: dir.to_path_buf(),
+        })
     }
 
     pub fn path(&self, name: &str) -> PathBuf {
@@ -25,7 +28,8 @@ impl RunDir {
     pub fn write(&self, name: &str, bytes: &[u8]) -> Result<()> {
         let p = self.path(name);
         if let Some(parent) = p.parent() {
-            std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+            std::fs::create_dir_all(parent)
+                .with_context(|| format!("creating {}", parent.display()))?;
         }
         write_atomic(&p, bytes).with_context(|| format!("writing {}", p.display()))
     }
@@ -45,20 +49,33 @@ pub fn curve_csv(rows: &[EpisodeResult]) -> String {
 
 /// Parses a `curve.csv` back (for experiments, plots and resumed runs).
 pub fn read_curve(path: &Path) -> Result<Vec<EpisodeResult>> {
-    let mut rdr = csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut rdr =
+        csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
     let mut out = Vec::new();
     for (i, rec) in rdr.records().enumerate() {
         let rec = rec.with_context(|| format!("{}: line {}", path.display(), i + 2))?;
         let field = |k: usize, name: &str| -> Result<&str> {
-            rec.get(k).with_context(|| format!("{}: line {}: missing column {name}", path.display(), i + 2))
+            rec.get(k).with_context(|| {
+                format!("{}: line {}: missing column {name}", path.display(), i + 2)
+            })
         };
         let parse_err = |name: &str| format!("{}: line {}: bad {name}", path.display(), i + 2);
         out.push(EpisodeResult {
-            episode: field(0, "episode")?.parse().with_context(|| parse_err("episode"))?,
-            modules: field(1, "modules")?.parse().with_context(|| parse_err("modules"))?,
-            reward: field(2, "reward")?.parse().with_context(|| parse_err("reward"))?,
-            moves: field(3, "moves")?.parse().with_context(|| parse_err("moves"))?,
-            failed: field(4, "failed")?.parse().with_context(|| parse_err("failed"))?,
+            episode: field(0, "episode")?
+                .parse()
+                .with_context(|| parse_err("episode"))?,
+            modules: field(1, "modules")?
+                .parse()
+                .with_context(|| parse_err("modules"))?,
+            reward: field(2, "reward")?
+                .parse()
+                .with_context(|| parse_err("reward"))?,
+            moves: field(3, "moves")?
+                .parse()
+                .with_context(|| parse_err("moves"))?,
+            failed: field(4, "failed")?
+                .parse()
+                .with_context(|| parse_err("failed"))?,
         });
     }
     Ok(out)

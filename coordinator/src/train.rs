@@ -11,8 +11,10 @@ use std::time::Instant;
 pub fn progress_bar(len: u64, label: &str) -> ProgressBar {
     let pb = ProgressBar::new(len);
     pb.set_style(
-        ProgressStyle::with_template("{prefix} [{elapsed_precise}] {bar:40.cyan/blue} {pos}/{len} ep  {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ProgressStyle::with_template(
+            "{prefix} [{elapsed_precise}] {bar:40.cyan/blue} {pos}/{len} ep  {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     pb.set_prefix(label.to_string());
     pb
@@ -70,7 +72,10 @@ impl Summary {
 }
 
 /// Runs `cfg` to the end in-process, calling `each` after every episode.
-pub fn run_engine(cfg: &RunConfig, mut each: impl FnMut(&EpisodeResult, &[EpisodeResult])) -> Result<(Engine, Vec<EpisodeResult>)> {
+pub fn run_engine(
+    cfg: &RunConfig,
+    mut each: impl FnMut(&EpisodeResult, &[EpisodeResult]),
+) -> Result<(Engine, Vec<EpisodeResult>)> {
     let mut engine = Engine::new(cfg)?;
     let mut rows = Vec::with_capacity(cfg.episodes as usize);
     for _ in 0..cfg.episodes {
@@ -82,19 +87,40 @@ pub fn run_engine(cfg: &RunConfig, mut each: impl FnMut(&EpisodeResult, &[Episod
 }
 
 /// Writes the outputs of a finished run.
-pub fn write_outputs(dir: &RunDir, cfg: &RunConfig, engine: &Engine, rows: &[EpisodeResult], seconds: f64) -> Result<()> {
+pub fn write_outputs(
+    dir: &RunDir,
+    cfg: &RunConfig,
+    engine: &Engine,
+    rows: &[EpisodeResult],
+    seconds: f64,
+) -> Result<()> {
     dir.write("curve.csv", curve_csv(rows).as_bytes())?;
     dir.write("run.toml", cfg.to_toml().as_bytes())?;
     dir.write(
         "timings.csv",
-        format!("what,seconds\ntotal,{seconds:.6}\nper_episode,{:.9}\n", seconds / rows.len().max(1) as f64).as_bytes(),
+        format!(
+            "what,seconds\ntotal,{seconds:.6}\nper_episode,{:.9}\n",
+            seconds / rows.len().max(1) as f64
+        )
+        .as_bytes(),
     )?;
     let beta = engine.beta_at(engine.episode.saturating_sub(1));
-    let note = format!("{} seed {} episodes {}", cfg.algorithm.name(), cfg.seed, rows.len());
-    dir.write("policy.bin", &engine.policy_of(0).to_file(beta, &note).to_bytes())?;
+    let note = format!(
+        "{} seed {} episodes {}",
+        cfg.algorithm.name(),
+        cfg.seed,
+        rows.len()
+    );
+    dir.write(
+        "policy.bin",
+        &engine.policy_of(0).to_file(beta, &note).to_bytes(),
+    )?;
     if cfg.learning == Learning::Independent {
         for id in 0..engine.modules() {
-            dir.write(&format!("policies/module-{id}.bin"), &engine.policy_of(id).to_file(beta, &note).to_bytes())?;
+            dir.write(
+                &format!("policies/module-{id}.bin"),
+                &engine.policy_of(id).to_file(beta, &note).to_bytes(),
+            )?;
         }
     }
     Ok(())
@@ -102,13 +128,18 @@ pub fn write_outputs(dir: &RunDir, cfg: &RunConfig, engine: &Engine, rows: &[Epi
 
 /// `coordinator train`.
 pub fn train(cfg: &RunConfig, dir: &RunDir) -> Result<Summary> {
-    if cfg.algorithm == shared::config::Algorithm::Igaps { return crate::igaps::train_igaps(cfg, dir); }
+    if cfg.algorithm == shared::config::Algorithm::Igaps {
+        return crate::igaps::train_igaps(cfg, dir);
+    }
     let pb = progress_bar(u64::from(cfg.episodes), cfg.algorithm.name());
     let t0 = Instant::now();
     let (engine, rows) = run_engine(cfg, |r, rows| {
         pb.inc(1);
         if r.episode % 16 == 0 || r.episode + 1 == cfg.episodes {
-            pb.set_message(format!("reward (mean of last 100) {:.2}", smoothed(rows, 100)));
+            pb.set_message(format!(
+                "reward (mean of last 100) {:.2}",
+                smoothed(rows, 100)
+            ));
         }
     })?;
     pb.finish_and_clear();

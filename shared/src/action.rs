@@ -117,7 +117,10 @@ impl Action {
     }
 
     pub fn parse(s: &str) -> Option<Action> {
-        Action::ALL.iter().copied().find(|a| a.name().eq_ignore_ascii_case(s))
+        Action::ALL
+            .iter()
+            .copied()
+            .find(|a| a.name().eq_ignore_ascii_case(s))
     }
 }
 

@@ -194,7 +194,10 @@ pub enum ConfigError {
     #[error("{path}: {message}")]
     Parse { path: String, message: String },
     #[error("field `{field}`: {message}")]
-    Invalid { field: &'static str, message: String },
+    Invalid {
+        field: &'static str,
+        message: String,
+    },
 }
 
 fn invalid(field: &'static str, message: impl Into<String>) -> ConfigError {
@@ -209,11 +212,17 @@ impl RunConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         match (&self.robot.modules, &self.robot.lattice) {
             (Some(_), Some(_)) => {
-                return Err(invalid("robot", "give either `modules` or `lattice`, not both"))
+                return Err(invalid(
+                    "robot",
+                    "give either `modules` or `lattice`, not both",
+                ))
             }
             (None, None) => return Err(invalid("robot", "give `modules` or `lattice`")),
             (Some(n), None) if *n == 0 || *n > 1_000_000 => {
-                return Err(invalid("robot.modules", format!("{n} is not in 1..=1000000")))
+                return Err(invalid(
+                    "robot.modules",
+                    format!("{n} is not in 1..=1000000"),
+                ))
             }
             _ => {}
         }
@@ -221,17 +230,24 @@ impl RunConfig {
             return Err(invalid("episodes", "must be at least 1"));
         }
         if self.steps == 0 || self.steps > 100_000 {
-            return Err(invalid("steps", format!("{} is not in 1..=100000", self.steps)));
+            return Err(invalid(
+                "steps",
+                format!("{} is not in 1..=100000", self.steps),
+            ));
         }
         if !self.alpha.is_finite() || self.alpha < 0.0 {
-            return Err(invalid("alpha", format!("{} is not a finite number >= 0", self.alpha)));
+            return Err(invalid(
+                "alpha",
+                format!("{} is not a finite number >= 0", self.alpha),
+            ));
         }
         for (f, b) in [("beta.start", self.beta.start), ("beta.end", self.beta.end)] {
             if !b.is_finite() || b < 0.0 {
                 return Err(invalid(f, format!("{b} is not a finite number >= 0")));
             }
         }
-        if self.algorithm == Algorithm::Handcoded && self.observation == ObservationModel::VonNeumann
+        if self.algorithm == Algorithm::Handcoded
+            && self.observation == ObservationModel::VonNeumann
         {
             return Err(invalid(
                 "observation",
@@ -240,7 +256,10 @@ impl RunConfig {
         }
         if let Some(s) = &self.igaps {
             if s.sizes.is_empty() || s.sizes.windows(2).any(|w| w[0] >= w[1]) || s.sizes[0] == 0 {
-                return Err(invalid("igaps.sizes", "must be non-empty, positive and increasing"));
+                return Err(invalid(
+                    "igaps.sizes",
+                    "must be non-empty, positive and increasing",
+                ));
             }
             if s.max_stage_episodes == 0 || s.min_stage_episodes > s.max_stage_episodes {
                 return Err(invalid(
@@ -260,7 +279,10 @@ impl RunConfig {
                 return Err(invalid("async.jitter", "must be in 0..=1"));
             }
             if !(a.observation_delay.is_finite() && a.observation_delay >= 0.0) {
-                return Err(invalid("async.observation_delay", "must be a finite number >= 0"));
+                return Err(invalid(
+                    "async.observation_delay",
+                    "must be a finite number >= 0",
+                ));
             }
         }
         Ok(())
@@ -331,7 +353,10 @@ mod tests {
 
     #[test]
     fn beta_schedule_is_linear() {
-        let b = BetaSchedule { start: 1.0, end: 3.0 };
+        let b = BetaSchedule {
+            start: 1.0,
+            end: 3.0,
+        };
         assert_eq!(b.at(0, 5), 1.0);
         assert_eq!(b.at(4, 5), 3.0);
         assert_eq!(b.at(2, 5), 2.0);

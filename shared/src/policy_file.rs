@@ -197,7 +197,10 @@ impl PolicyFile {
 /// so a reader never sees a half-written file and an old file survives a failed write.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     use std::io::Write;
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -233,7 +236,10 @@ mod tests {
     #[test]
     fn round_trip() {
         let p = sample();
-        assert_eq!(PolicyFile::from_bytes(&p.to_bytes(), "p").expect("decodes"), p);
+        assert_eq!(
+            PolicyFile::from_bytes(&p.to_bytes(), "p").expect("decodes"),
+            p
+        );
     }
 
     #[test]

@@ -105,8 +105,14 @@ mod tests {
 
     #[test]
     fn streams_are_reproducible_and_distinct() {
-        let a: Vec<u64> = (0..4).map(|_| 0).scan(stream(7, Stream::Module(3)), |r, _: u64| Some(r.next_u64())).collect();
-        let b: Vec<u64> = (0..4).map(|_| 0).scan(stream(7, Stream::Module(3)), |r, _: u64| Some(r.next_u64())).collect();
+        let a: Vec<u64> = (0..4)
+            .map(|_| 0)
+            .scan(stream(7, Stream::Module(3)), |r, _: u64| Some(r.next_u64()))
+            .collect();
+        let b: Vec<u64> = (0..4)
+            .map(|_| 0)
+            .scan(stream(7, Stream::Module(3)), |r, _: u64| Some(r.next_u64()))
+            .collect();
         assert_eq!(a, b);
         let mut c = stream(7, Stream::Module(4));
         let mut w = stream(7, Stream::World);

@@ -7,10 +7,17 @@ use shared::transport::{ipc, SwarmLayout};
 /// The processes still running whose command line mentions `needle`.
 fn processes_with(needle: &str) -> Vec<String> {
     let mut out = Vec::new();
-    let Ok(dir) = std::fs::read_dir("/proc") else { return out };
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return out;
+    };
     for e in dir.flatten() {
         let name = e.file_name();
-        let Some(pid) = name.to_str().filter(|s| s.chars().all(|c| c.is_ascii_digit())) else { continue };
+        let Some(pid) = name
+            .to_str()
+            .filter(|s| s.chars().all(|c| c.is_ascii_digit()))
+        else {
+            continue;
+        };
         if let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) {
             let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
             if cmd.contains(needle) {
@@ -26,7 +33,10 @@ fn assert_nothing_left(run_id: &str) {
     let procs = processes_with(run_id);
     assert!(procs.is_empty(), "processes left behind: {procs:#?}");
     let files = ipc::run_resources(&SwarmLayout::new(run_id, 1, 4096)).expect("list resources");
-    assert!(files.is_empty(), "iceoryx2 resources left behind: {files:#?}");
+    assert!(
+        files.is_empty(),
+        "iceoryx2 resources left behind: {files:#?}"
+    );
 }
 
 fn train_and_swarm(tag: &str, extra: &[&str]) {
@@ -42,30 +52,74 @@ fn train_and_swarm(tag: &str, extra: &[&str]) {
     let r = run("coordinator", &b).ok();
     let engine = std::fs::read_to_string(s.join("engine/curve.csv")).expect("engine curve");
     let swarm = std::fs::read_to_string(s.join("swarm/curve.csv")).expect("swarm curve");
-    assert_eq!(engine, swarm, "the swarm must compute the engine's curve exactly\n{}", r.stdout());
+    assert_eq!(
+        engine,
+        swarm,
+        "the swarm must compute the engine's curve exactly\n{}",
+        r.stdout()
+    );
     // Same learned parameters too.
-    let pe = shared::policy_file::PolicyFile::load(&s.join("engine/policy.bin")).expect("engine policy");
-    let ps = shared::policy_file::PolicyFile::load(&s.join("swarm/policy.bin")).expect("swarm policy");
+    let pe =
+        shared::policy_file::PolicyFile::load(&s.join("engine/policy.bin")).expect("engine policy");
+    let ps =
+        shared::policy_file::PolicyFile::load(&s.join("swarm/policy.bin")).expect("swarm policy");
     assert_eq!(pe.params, ps.params, "learned parameters differ");
     assert_nothing_left(&run_id);
 }
 
 #[test]
 fn pooled_swarm_equals_the_engine_byte_for_byte() {
-    train_and_swarm("pooled", &["--modules", "4", "--episodes", "25", "--seed", "7", "--steps", "20"]);
+    train_and_swarm(
+        "pooled",
+        &[
+            "--modules",
+            "4",
+            "--episodes",
+            "25",
+            "--seed",
+            "7",
+            "--steps",
+            "20",
+        ],
+    );
 }
 
 #[test]
 fn independent_swarm_equals_the_engine_byte_for_byte() {
     train_and_swarm(
         "indep",
-        &["--modules", "3", "--episodes", "12", "--seed", "9", "--steps", "15", "--learning", "independent"],
+        &[
+            "--modules",
+            "3",
+            "--episodes",
+            "12",
+            "--seed",
+            "9",
+            "--steps",
+            "15",
+            "--learning",
+            "independent",
+        ],
     );
 }
 
 #[test]
 fn llgaps_swarm_equals_the_engine() {
-    train_and_swarm("llgaps", &["--modules", "3", "--episodes", "8", "--seed", "4", "--steps", "10", "--algorithm", "llgaps"]);
+    train_and_swarm(
+        "llgaps",
+        &[
+            "--modules",
+            "3",
+            "--episodes",
+            "8",
+            "--seed",
+            "4",
+            "--steps",
+            "10",
+            "--algorithm",
+            "llgaps",
+        ],
+    );
 }
 
 #[test]
@@ -74,7 +128,19 @@ fn a_killed_agent_stops_the_run_cleanly() {
     let run_id = unique("kill");
     let out = s.join("out").display().to_string();
     let mut child = std::process::Command::new(integration_tests::bin("coordinator"))
-        .args(["swarm", "--modules", "4", "--episodes", "100000", "--steps", "20", "--out", &out, "--run-id", &run_id])
+        .args([
+            "swarm",
+            "--modules",
+            "4",
+            "--episodes",
+            "100000",
+            "--steps",
+            "20",
+            "--out",
+            &out,
+            "--run-id",
+            &run_id,
+        ])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -82,7 +148,10 @@ fn a_killed_agent_stops_the_run_cleanly() {
     // Wait until the agents run, then kill one with SIGKILL.
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
     let victim = loop {
-        let agents: Vec<String> = processes_with(&run_id).into_iter().filter(|p| p.contains("--module 2")).collect();
+        let agents: Vec<String> = processes_with(&run_id)
+            .into_iter()
+            .filter(|p| p.contains("--module 2"))
+            .collect();
         if let Some(p) = agents.first() {
             break p.split(':').next().expect("pid").to_string();
         }
@@ -90,12 +159,21 @@ fn a_killed_agent_stops_the_run_cleanly() {
         std::thread::sleep(std::time::Duration::from_millis(50));
     };
     std::thread::sleep(std::time::Duration::from_millis(300));
-    let status = std::process::Command::new("kill").args(["-9", &victim]).status().expect("kill");
+    let status = std::process::Command::new("kill")
+        .args(["-9", &victim])
+        .status()
+        .expect("kill");
     assert!(status.success());
     let out = child.wait_with_output().expect("coordinator ends");
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "the run must fail when an agent dies: {stderr}");
-    assert!(stderr.contains("agent-2") || stderr.contains("agent 2"), "the error names the agent: {stderr}");
+    assert!(
+        !out.status.success(),
+        "the run must fail when an agent dies: {stderr}"
+    );
+    assert!(
+        stderr.contains("agent-2") || stderr.contains("agent 2"),
+        "the error names the agent: {stderr}"
+    );
     assert_nothing_left(&run_id);
 }
 
@@ -109,17 +187,47 @@ fn the_asynchronous_swarm_learns_and_accounts_for_every_request() {
     run(
         "coordinator",
         &[
-            "swarm", "--execution", "async", "--modules", "4", "--steps", "20", "--episodes", "400", "--alpha", "0.1",
-            "--beta", "1", "--seed", "3", "--out", &out, "--run-id", &run_id,
+            "swarm",
+            "--execution",
+            "async",
+            "--modules",
+            "4",
+            "--steps",
+            "20",
+            "--episodes",
+            "400",
+            "--alpha",
+            "0.1",
+            "--beta",
+            "1",
+            "--seed",
+            "3",
+            "--out",
+            &out,
+            "--run-id",
+            &run_id,
         ],
     )
     .ok();
     let text = std::fs::read_to_string(s.join("out/curve.csv")).expect("curve");
-    let rewards: Vec<f64> = text.lines().skip(1).map(|l| l.split(',').nth(2).expect("reward").parse().expect("number")).collect();
+    let rewards: Vec<f64> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .nth(2)
+                .expect("reward")
+                .parse()
+                .expect("number")
+        })
+        .collect();
     assert_eq!(rewards.len(), 400);
     let first = rewards[..100].iter().sum::<f64>() / 100.0;
     let last = rewards[300..].iter().sum::<f64>() / 100.0;
-    assert!(last > first + 1.0, "asynchronous swarm did not learn: first {first}, last {last}");
+    assert!(
+        last > first + 1.0,
+        "asynchronous swarm did not learn: first {first}, last {last}"
+    );
     assert_nothing_left(&run_id);
 }
 
@@ -133,7 +241,21 @@ fn many_agents_with_no_delay_keep_the_robot_connected() {
     let out = s.join("out").display().to_string();
     run(
         "coordinator",
-        &["swarm", "--execution", "async", "--modules", "20", "--steps", "30", "--episodes", "10", "--out", &out, "--run-id", &run_id],
+        &[
+            "swarm",
+            "--execution",
+            "async",
+            "--modules",
+            "20",
+            "--steps",
+            "30",
+            "--episodes",
+            "10",
+            "--out",
+            &out,
+            "--run-id",
+            &run_id,
+        ],
     )
     .ok();
     let text = std::fs::read_to_string(s.join("out/curve.csv")).expect("curve");

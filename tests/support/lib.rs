@@ -29,7 +29,10 @@ pub fn bin(name: &str) -> PathBuf {
 
 /// The repository's root.
 pub fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ is in the repository").to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ is in the repository")
+        .to_path_buf()
 }
 
 /// A fixture file under tests/fixtures.
@@ -46,7 +49,11 @@ static COUNTER: AtomicU32 = AtomicU32::new(0);
 
 /// A name unique to this test process and call: for directories and iceoryx2 run ids.
 pub fn unique(tag: &str) -> String {
-    format!("{tag}-{}-{}", std::process::id(), COUNTER.fetch_add(1, Ordering::SeqCst))
+    format!(
+        "{tag}-{}-{}",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::SeqCst)
+    )
 }
 
 impl Scratch {
@@ -97,23 +104,43 @@ impl Run {
     /// Asserts success and returns self.
     #[track_caller]
     pub fn ok(self) -> Run {
-        assert!(self.out.status.success(), "expected success\n{}", self.report());
+        assert!(
+            self.out.status.success(),
+            "expected success\n{}",
+            self.report()
+        );
         self
     }
 
     /// Asserts a non-zero exit that is not a crash (no signal, no panic) and returns self.
     #[track_caller]
     pub fn fails(self) -> Run {
-        assert!(!self.out.status.success(), "expected failure\n{}", self.report());
-        assert!(self.out.status.code().is_some(), "killed by a signal\n{}", self.report());
-        assert!(!self.stderr().contains("panicked"), "panicked\n{}", self.report());
+        assert!(
+            !self.out.status.success(),
+            "expected failure\n{}",
+            self.report()
+        );
+        assert!(
+            self.out.status.code().is_some(),
+            "killed by a signal\n{}",
+            self.report()
+        );
+        assert!(
+            !self.stderr().contains("panicked"),
+            "panicked\n{}",
+            self.report()
+        );
         self
     }
 
     /// Asserts that stderr contains `needle`.
     #[track_caller]
     pub fn stderr_has(self, needle: &str) -> Run {
-        assert!(self.stderr().contains(needle), "stderr lacks {needle:?}\n{}", self.report());
+        assert!(
+            self.stderr().contains(needle),
+            "stderr lacks {needle:?}\n{}",
+            self.report()
+        );
         self
     }
 }
@@ -125,6 +152,8 @@ pub fn run(bin_name: &str, args: &[&str]) -> Run {
 
 pub fn run_cmd(cmd: &mut Command) -> Run {
     let desc = format!("{cmd:?}");
-    let out = cmd.output().unwrap_or_else(|e| panic!("cannot start {desc}: {e}"));
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("cannot start {desc}: {e}"));
     Run { cmd: desc, out }
 }

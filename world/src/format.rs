@@ -110,7 +110,12 @@ fn two_unconnected(l: &Lattice) -> (Pos, Pos) {
     seen[0] = true;
     while let Some(id) = stack.pop() {
         let p = l.position(id);
-        for d in [shared::Dir::N, shared::Dir::E, shared::Dir::S, shared::Dir::W] {
+        for d in [
+            shared::Dir::N,
+            shared::Dir::E,
+            shared::Dir::S,
+            shared::Dir::W,
+        ] {
             if let crate::Cell::Module(m) = l.cell(p.step(d)) {
                 if !seen[m as usize] {
                     seen[m as usize] = true;
@@ -188,7 +193,10 @@ mod tests {
     #[test]
     fn coordinates_and_ids() {
         let l = parse_lattice("\n#..\n\n##X\n", "t").expect("parses");
-        assert_eq!(l.positions(), &[Pos::new(0, 0), Pos::new(0, 1), Pos::new(1, 0)]);
+        assert_eq!(
+            l.positions(),
+            &[Pos::new(0, 0), Pos::new(0, 1), Pos::new(1, 0)]
+        );
         assert_eq!(l.obstacles(), &[Pos::new(2, 0)]);
         assert_eq!(to_text(&l), "#..\n##X\n");
     }
@@ -210,10 +218,19 @@ mod tests {
 
     #[test]
     fn empty_and_disconnected_are_refused() {
-        assert!(matches!(parse_lattice("", "e"), Err(LatticeError::NoModules { .. })));
-        assert!(matches!(parse_lattice("..X\n", "e"), Err(LatticeError::NoModules { .. })));
+        assert!(matches!(
+            parse_lattice("", "e"),
+            Err(LatticeError::NoModules { .. })
+        ));
+        assert!(matches!(
+            parse_lattice("..X\n", "e"),
+            Err(LatticeError::NoModules { .. })
+        ));
         let e = parse_lattice("#.#\n", "d").unwrap_err();
-        assert!(matches!(e, LatticeError::Disconnected { components: 2, .. }), "{e}");
+        assert!(
+            matches!(e, LatticeError::Disconnected { components: 2, .. }),
+            "{e}"
+        );
         // Diagonal contact does not connect.
         assert!(parse_lattice("#.\n.#\n", "d").is_err());
         // Obstacles do not connect.
@@ -222,6 +239,11 @@ mod tests {
 
     #[test]
     fn crlf_is_accepted() {
-        assert_eq!(parse_lattice("##\r\n##\r\n", "w").expect("parses").module_count(), 4);
+        assert_eq!(
+            parse_lattice("##\r\n##\r\n", "w")
+                .expect("parses")
+                .module_count(),
+            4
+        );
     }
 }

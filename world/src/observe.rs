@@ -54,7 +54,11 @@ mod tests {
     fn encodings_of_a_known_neighbourhood() {
         // Centre module (1,1): N (1,2) module, E (2,1) obstacle, S (1,0) module, NW (0,2).
         let l = parse_lattice("##.\n.#X\n.#.\n", "t").expect("fixture");
-        let id = l.positions().iter().position(|p| p.x == 1 && p.y == 1).expect("centre") as u32;
+        let id = l
+            .positions()
+            .iter()
+            .position(|p| p.x == 1 && p.y == 1)
+            .expect("centre") as u32;
         assert_eq!(l.observe(id, Moore2), 1 | 1 << 4 | 1 << 7);
         assert_eq!(l.observe(id, VonNeumann), 1 | 1 << 2);
         let m3 = l.observe(id, Moore3);

@@ -54,19 +54,30 @@ struct World {
 }
 
 pub fn serve(args: &ServeArgs) -> Result<()> {
-    let cfg = RunConfig::load(&args.config).with_context(|| format!("loading {}", args.config.display()))?;
+    let cfg = RunConfig::load(&args.config)
+        .with_context(|| format!("loading {}", args.config.display()))?;
     let initial = crate::format::initial_lattice(&cfg.robot)?;
     let n = initial.module_count() as u32;
     if n != args.agents {
-        bail!("the configuration's robot has {n} modules but --agents is {}", args.agents);
+        bail!(
+            "the configuration's robot has {n} modules but --agents is {}",
+            args.agents
+        );
     }
     let layout = shared::messages::layout_for(&args.run_id, args.agents, &cfg);
-    let mut t = IpcTransport::open(&layout, Peer::World, &IpcOptions::default()).context("opening the world's endpoint")?;
+    let mut t = IpcTransport::open(&layout, Peer::World, &IpcOptions::default())
+        .context("opening the world's endpoint")?;
     if !t.wait_connected(Peer::Coordinator, Duration::from_secs(20))? {
         bail!("the coordinator of run {} is not there", args.run_id);
     }
-    let hello = WorldToCoordinator::Hello { pid: std::process::id(), modules: n };
-    t.send_ctrl(Peer::Coordinator, &encode(Direction::WorldToCoordinator, &hello))?;
+    let hello = WorldToCoordinator::Hello {
+        pid: std::process::id(),
+        modules: n,
+    };
+    t.send_ctrl(
+        Peer::Coordinator,
+        &encode(Direction::WorldToCoordinator, &hello),
+    )?;
     let mut w = World {
         rng: rng::stream(cfg.seed, Stream::World),
         lattice: initial.clone(),
@@ -85,21 +96,32 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
             continue;
         };
         match msg {
-            Incoming::Ctrl(bytes) => match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
-                Ok(CoordinatorToWorld::Welcome) => {}
-                Ok(CoordinatorToWorld::RunEpisode { episode, modules, beta }) => {
-                    if modules != n {
-                        bail!("episode {episode} asks for {modules} modules, this world has {n}");
+            Incoming::Ctrl(bytes) => {
+                match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
+                    Ok(CoordinatorToWorld::Welcome) => {}
+                    Ok(CoordinatorToWorld::RunEpisode {
+                        episode,
+                        modules,
+                        beta,
+                    }) => {
+                        if modules != n {
+                            bail!(
+                                "episode {episode} asks for {modules} modules, this world has {n}"
+                            );
+                        }
+                        let done = match w.cfg.execution {
+                            shared::config::Execution::Sync => w.run_sync(episode, beta)?,
+                            shared::config::Execution::Async => w.run_async(episode, beta)?,
+                        };
+                        w.t.send_ctrl(
+                            Peer::Coordinator,
+                            &encode(Direction::WorldToCoordinator, &done),
+                        )?;
                     }
-                    let done = match w.cfg.execution {
-                        shared::config::Execution::Sync => w.run_sync(episode, beta)?,
-                        shared::config::Execution::Async => w.run_async(episode, beta)?,
-                    };
-                    w.t.send_ctrl(Peer::Coordinator, &encode(Direction::WorldToCoordinator, &done))?;
+                    Ok(CoordinatorToWorld::Shutdown) => return Ok(()),
+                    Err(e) => bail!("bad control message from the coordinator: {e}"),
                 }
-                Ok(CoordinatorToWorld::Shutdown) => return Ok(()),
-                Err(e) => bail!("bad control message from the coordinator: {e}"),
-            },
+            }
             Incoming::Hot(f) => {
                 w.refused += 1;
                 tracing::warn!(?f, "request outside an episode; refused");
@@ -111,7 +133,9 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
 impl World {
     /// The invariant every episode must keep: one face-connected robot, no module lost.
     fn check_whole(&self, episode: u32) -> Result<()> {
-        if self.lattice.module_count() != self.initial.module_count() || !self.lattice.is_connected() {
+        if self.lattice.module_count() != self.initial.module_count()
+            || !self.lattice.is_connected()
+        {
             bail!("episode {episode} ended with the robot broken apart: a bug in the rules");
         }
         Ok(())
@@ -121,8 +145,18 @@ impl World {
         let frame = StateFrame {
             episode,
             step,
-            modules: self.lattice.positions().iter().map(|p| (p.x, p.y)).collect(),
-            obstacles: self.lattice.obstacles().iter().map(|p| (p.x, p.y)).collect(),
+            modules: self
+                .lattice
+                .positions()
+                .iter()
+                .map(|p| (p.x, p.y))
+                .collect(),
+            obstacles: self
+                .lattice
+                .obstacles()
+                .iter()
+                .map(|p| (p.x, p.y))
+                .collect(),
         };
         if let Ok(bytes) = bincode::serde::encode_to_vec(&frame, bincode::config::standard()) {
             if let Err(e) = self.t.publish_state(&bytes) {
@@ -147,7 +181,13 @@ impl World {
             for k in 0..n as usize {
                 let id = self.order[k];
                 let observation = self.lattice.observe(id, model);
-                let turn = WorldToAgent::YourTurn { module: id, episode, step, observation, beta };
+                let turn = WorldToAgent::YourTurn {
+                    module: id,
+                    episode,
+                    step,
+                    observation,
+                    beta,
+                };
                 self.t.send_hot(Peer::Agent(id), &turn.encode())?;
                 let action = self.await_act(id, episode, step)?;
                 requests += 1;
@@ -185,7 +225,16 @@ impl World {
         let limit = self.cfg.async_clocks().episode_time_limit_ms;
         let began = Instant::now();
         for id in 0..n {
-            self.t.send_hot(Peer::Agent(id), &WorldToAgent::Start { module: id, episode, steps, beta }.encode())?;
+            self.t.send_hot(
+                Peer::Agent(id),
+                &WorldToAgent::Start {
+                    module: id,
+                    episode,
+                    steps,
+                    beta,
+                }
+                .encode(),
+            )?;
         }
         let mut taken = vec![0u32; n as usize];
         let mut next_seq = vec![0u32; n as usize];
@@ -222,12 +271,25 @@ impl World {
             last_progress = Instant::now();
             let timed_out = limit > 0 && began.elapsed() > Duration::from_millis(limit);
             match req {
-                AgentToWorld::Observe { episode: e, seq, .. } if e == episode && seq == next_seq[id as usize] && taken[id as usize] < steps => {
+                AgentToWorld::Observe {
+                    episode: e, seq, ..
+                } if e == episode && seq == next_seq[id as usize] && taken[id as usize] < steps => {
                     let observation = self.lattice.observe(id, model);
-                    let reply = WorldToAgent::Observation { module: id, episode, seq, observation, beta };
+                    let reply = WorldToAgent::Observation {
+                        module: id,
+                        episode,
+                        seq,
+                        observation,
+                        beta,
+                    };
                     self.t.send_hot(Peer::Agent(id), &reply.encode())?;
                 }
-                AgentToWorld::ActAsync { episode: e, seq, action, .. } if e == episode && seq == next_seq[id as usize] && taken[id as usize] < steps => {
+                AgentToWorld::ActAsync {
+                    episode: e,
+                    seq,
+                    action,
+                    ..
+                } if e == episode && seq == next_seq[id as usize] && taken[id as usize] < steps => {
                     requests += 1;
                     let action = Action::ALL[action as usize];
                     let moved = !timed_out && self.lattice.try_move(id, action);
@@ -241,7 +303,16 @@ impl World {
                     if taken[id as usize] == steps {
                         done += 1;
                     }
-                    self.t.send_hot(Peer::Agent(id), &WorldToAgent::ActResult { module: id, episode, seq, moved }.encode())?;
+                    self.t.send_hot(
+                        Peer::Agent(id),
+                        &WorldToAgent::ActResult {
+                            module: id,
+                            episode,
+                            seq,
+                            moved,
+                        }
+                        .encode(),
+                    )?;
                     if requests / u64::from(n) > published {
                         published = requests / u64::from(n);
                         self.publish(episode, published as u32);
@@ -276,26 +347,43 @@ impl World {
                     bail!(
                         "agent {id} did not act in episode {episode} step {step} within {:?} ({})",
                         self.turn_timeout,
-                        if alive { "alive but silent" } else { "its process is gone" }
+                        if alive {
+                            "alive but silent"
+                        } else {
+                            "its process is gone"
+                        }
                     );
                 }
                 continue;
             };
             match msg {
                 Incoming::Hot(f) => match AgentToWorld::decode(&f, Action::COUNT) {
-                    Ok(AgentToWorld::Act { module, episode: e, step: s, action }) if module == id && e == episode && s == step => {
+                    Ok(AgentToWorld::Act {
+                        module,
+                        episode: e,
+                        step: s,
+                        action,
+                    }) if module == id && e == episode && s == step => {
                         return Ok(action);
                     }
                     other => {
                         self.refused += 1;
-                        tracing::warn!(?other, expected = id, "request refused: not this module's turn");
+                        tracing::warn!(
+                            ?other,
+                            expected = id,
+                            "request refused: not this module's turn"
+                        );
                     }
                 },
-                Incoming::Ctrl(bytes) => match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
-                    Ok(CoordinatorToWorld::Shutdown) => bail!("shut down by the coordinator mid-episode"),
-                    Ok(other) => tracing::warn!(?other, "control message mid-episode ignored"),
-                    Err(e) => bail!("bad control message from the coordinator: {e}"),
-                },
+                Incoming::Ctrl(bytes) => {
+                    match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
+                        Ok(CoordinatorToWorld::Shutdown) => {
+                            bail!("shut down by the coordinator mid-episode")
+                        }
+                        Ok(other) => tracing::warn!(?other, "control message mid-episode ignored"),
+                        Err(e) => bail!("bad control message from the coordinator: {e}"),
+                    }
+                }
             }
         }
     }

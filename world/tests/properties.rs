@@ -8,8 +8,12 @@ use world::{Cell, Lattice, Pos};
 
 /// A random face-connected robot of `n` modules grown from (0,0), plus obstacles.
 fn robot() -> impl Strategy<Value = (Vec<Pos>, Vec<Pos>)> {
-    (1usize..16, prop::collection::vec(any::<u32>(), 40), 0usize..6).prop_map(
-        |(n, picks, n_obs)| {
+    (
+        1usize..16,
+        prop::collection::vec(any::<u32>(), 40),
+        0usize..6,
+    )
+        .prop_map(|(n, picks, n_obs)| {
             let mut cells = vec![Pos::new(0, 0)];
             let mut k = 0;
             while cells.len() < n {
@@ -31,8 +35,7 @@ fn robot() -> impl Strategy<Value = (Vec<Pos>, Vec<Pos>)> {
                 }
             }
             (cells, obstacles)
-        },
-    )
+        })
 }
 
 proptest! {

@@ -30,7 +30,11 @@ pub struct SwarmOptions {
 
 impl Default for SwarmOptions {
     fn default() -> Self {
-        SwarmOptions { run_id: None, start_timeout: Duration::from_secs(60), step_timeout: Duration::from_secs(30) }
+        SwarmOptions {
+            run_id: None,
+            start_timeout: Duration::from_secs(60),
+            step_timeout: Duration::from_secs(30),
+        }
     }
 }
 
@@ -59,7 +63,9 @@ impl Driver {
                         self.interrupted = true;
                         bail!("interrupted while waiting for {what}");
                     }
-                    Event::Exited { who, pid, status, .. } => {
+                    Event::Exited {
+                        who, pid, status, ..
+                    } => {
                         bail!("{who} (pid {pid}) exited unexpectedly ({status}) while the coordinator waited for {what}");
                     }
                 }
@@ -73,11 +79,16 @@ impl Driver {
                         }
                         return Ok(Up::Agent(decode(Direction::AgentToCoordinator, &bytes)?));
                     }
-                    Incoming::Hot(f) => tracing::warn!(?f, "hot frame sent to the coordinator; ignored"),
+                    Incoming::Hot(f) => {
+                        tracing::warn!(?f, "hot frame sent to the coordinator; ignored")
+                    }
                 }
             }
             if started.elapsed() > self.step_timeout {
-                bail!("no progress for {:?} while waiting for {what}", self.step_timeout);
+                bail!(
+                    "no progress for {:?} while waiting for {what}",
+                    self.step_timeout
+                );
             }
         }
     }
@@ -85,13 +96,17 @@ impl Driver {
     fn to_agents(&mut self, msg: &CoordinatorToAgent) -> Result<()> {
         let bytes = encode(Direction::CoordinatorToAgent, msg);
         for i in 0..self.n {
-            self.t.send_ctrl(Peer::Agent(i), &bytes).with_context(|| format!("sending to agent {i}"))?;
+            self.t
+                .send_ctrl(Peer::Agent(i), &bytes)
+                .with_context(|| format!("sending to agent {i}"))?;
         }
         Ok(())
     }
 
     fn to_world(&mut self, msg: &CoordinatorToWorld) -> Result<()> {
-        self.t.send_ctrl(Peer::World, &encode(Direction::CoordinatorToWorld, msg)).context("sending to the world-server")
+        self.t
+            .send_ctrl(Peer::World, &encode(Direction::CoordinatorToWorld, msg))
+            .context("sending to the world-server")
     }
 
     /// Waits until the world and every agent said hello, and welcomes them.
@@ -103,13 +118,18 @@ impl Driver {
             match self.next("every process to register")? {
                 Up::World(WorldToCoordinator::Hello { modules, .. }) if !world => {
                     if modules != self.n {
-                        bail!("the world-server has {modules} modules, the swarm {}", self.n);
+                        bail!(
+                            "the world-server has {modules} modules, the swarm {}",
+                            self.n
+                        );
                     }
                     world = true;
                     left -= 1;
                     self.to_world(&CoordinatorToWorld::Welcome)?;
                 }
-                Up::Agent(AgentToCoordinator::Hello { module, pid }) if module < self.n && !agents[module as usize] => {
+                Up::Agent(AgentToCoordinator::Hello { module, pid })
+                    if module < self.n && !agents[module as usize] =>
+                {
                     let expected = self.sup.pid(Peer::Agent(module));
                     if expected.is_some_and(|p| p != pid) {
                         bail!("a process (pid {pid}) claims module {module}, which was started as pid {expected:?}");
@@ -119,7 +139,9 @@ impl Driver {
                     let bytes = encode(Direction::CoordinatorToAgent, &CoordinatorToAgent::Welcome);
                     self.t.send_ctrl(Peer::Agent(module), &bytes)?;
                 }
-                Up::World(m) => bail!("unexpected message from the world-server during start-up: {m:?}"),
+                Up::World(m) => {
+                    bail!("unexpected message from the world-server during start-up: {m:?}")
+                }
                 Up::Agent(m) => bail!("unexpected message from an agent during start-up: {m:?}"),
             }
         }
@@ -128,24 +150,45 @@ impl Driver {
 
     /// One episode: the world runs it, the agents learn from its reward.
     fn episode(&mut self, cfg: &RunConfig, e: u32, beta: f64) -> Result<EpisodeResult> {
-        self.to_world(&CoordinatorToWorld::RunEpisode { episode: e, modules: self.n, beta })?;
+        self.to_world(&CoordinatorToWorld::RunEpisode {
+            episode: e,
+            modules: self.n,
+            beta,
+        })?;
         let done = loop {
             match self.next("the world to finish the episode")? {
                 Up::World(d @ WorldToCoordinator::EpisodeDone { .. }) => break d,
-                Up::World(WorldToCoordinator::Problem { message }) => bail!("world-server: {message}"),
+                Up::World(WorldToCoordinator::Problem { message }) => {
+                    bail!("world-server: {message}")
+                }
                 Up::World(m) => bail!("unexpected message from the world-server: {m:?}"),
-                Up::Agent(AgentToCoordinator::Problem { module, message }) => bail!("agent {module}: {message}"),
+                Up::Agent(AgentToCoordinator::Problem { module, message }) => {
+                    bail!("agent {module}: {message}")
+                }
                 Up::Agent(m) => bail!("unexpected message from an agent mid-episode: {m:?}"),
             }
         };
-        let WorldToCoordinator::EpisodeDone { episode, modules, sum_x_start, sum_x_end, moves, failed, requests } = done else {
+        let WorldToCoordinator::EpisodeDone {
+            episode,
+            modules,
+            sum_x_start,
+            sum_x_end,
+            moves,
+            failed,
+            requests,
+        } = done
+        else {
             unreachable!("matched above")
         };
         if episode != e {
             bail!("the world-server finished episode {episode}, expected {e}");
         }
         if requests != u64::from(self.n) * u64::from(cfg.steps) {
-            bail!("episode {e}: the world answered {requests} action requests, expected {} x {}", self.n, cfg.steps);
+            bail!(
+                "episode {e}: the world answered {requests} action requests, expected {} x {}",
+                self.n,
+                cfg.steps
+            );
         }
         let reward = (sum_x_end - sum_x_start) as f64 / f64::from(modules);
         self.to_agents(&CoordinatorToAgent::EpisodeEnd { episode: e, reward })?;
@@ -154,32 +197,55 @@ impl Driver {
             let mut left = self.n;
             while left > 0 {
                 match self.next("the agents' counters")? {
-                    Up::Agent(AgentToCoordinator::Counts { module, episode, counts }) if episode == e && module < self.n => {
+                    Up::Agent(AgentToCoordinator::Counts {
+                        module,
+                        episode,
+                        counts,
+                    }) if episode == e && module < self.n => {
                         if parts[module as usize].replace(from_wire(counts)).is_none() {
                             left -= 1;
                         }
                     }
-                    Up::Agent(AgentToCoordinator::Problem { module, message }) => bail!("agent {module}: {message}"),
-                    other => bail!("unexpected message while collecting counters: {}", describe(&other)),
+                    Up::Agent(AgentToCoordinator::Problem { module, message }) => {
+                        bail!("agent {module}: {message}")
+                    }
+                    other => bail!(
+                        "unexpected message while collecting counters: {}",
+                        describe(&other)
+                    ),
                 }
             }
             let obs = cfg.observation.count();
             let sum = SparseCounts::sum(parts.iter().flatten(), obs, shared::Action::COUNT);
-            self.to_agents(&CoordinatorToAgent::PooledUpdate { episode: e, reward, counts: to_wire(&sum) })?;
+            self.to_agents(&CoordinatorToAgent::PooledUpdate {
+                episode: e,
+                reward,
+                counts: to_wire(&sum),
+            })?;
         }
         let mut checksums = Vec::with_capacity(self.n as usize);
         let mut agents_moved = 0u64;
         let mut seen = vec![false; self.n as usize];
         while checksums.len() < self.n as usize {
             match self.next("the agents' updates")? {
-                Up::Agent(AgentToCoordinator::Updated { module, episode, checksum, moved }) if episode == e && module < self.n => {
+                Up::Agent(AgentToCoordinator::Updated {
+                    module,
+                    episode,
+                    checksum,
+                    moved,
+                }) if episode == e && module < self.n => {
                     if !std::mem::replace(&mut seen[module as usize], true) {
                         checksums.push(checksum);
                         agents_moved += moved;
                     }
                 }
-                Up::Agent(AgentToCoordinator::Problem { module, message }) => bail!("agent {module}: {message}"),
-                other => bail!("unexpected message while collecting updates: {}", describe(&other)),
+                Up::Agent(AgentToCoordinator::Problem { module, message }) => {
+                    bail!("agent {module}: {message}")
+                }
+                other => bail!(
+                    "unexpected message while collecting updates: {}",
+                    describe(&other)
+                ),
             }
         }
         if cfg.execution == shared::config::Execution::Async && agents_moved != moves {
@@ -188,7 +254,13 @@ impl Driver {
         if cfg.learning == Learning::Pooled && checksums.windows(2).any(|w| w[0] != w[1]) {
             bail!("pooled learners diverged after episode {e}: their parameters differ");
         }
-        Ok(EpisodeResult { episode: e, modules, reward, moves, failed })
+        Ok(EpisodeResult {
+            episode: e,
+            modules,
+            reward,
+            moves,
+            failed,
+        })
     }
 
     /// Asks agents to write their policies; waits for them.
@@ -206,19 +278,30 @@ impl Driver {
                 dir.path(&format!("policies/module-{i}.bin"))
             };
             let path = std::path::absolute(&path).unwrap_or(path);
-            let msg = CoordinatorToAgent::SavePolicy { path: path.display().to_string(), beta, note: note.clone() };
-            self.t.send_ctrl(Peer::Agent(i), &encode(Direction::CoordinatorToAgent, &msg))?;
+            let msg = CoordinatorToAgent::SavePolicy {
+                path: path.display().to_string(),
+                beta,
+                note: note.clone(),
+            };
+            self.t
+                .send_ctrl(Peer::Agent(i), &encode(Direction::CoordinatorToAgent, &msg))?;
         }
         let mut left = which.len();
         while left > 0 {
             match self.next("the agents to save their policies")? {
                 Up::Agent(AgentToCoordinator::Saved { .. }) => left -= 1,
-                Up::Agent(AgentToCoordinator::Problem { module, message }) => bail!("agent {module}: {message}"),
-                other => bail!("unexpected message while saving policies: {}", describe(&other)),
+                Up::Agent(AgentToCoordinator::Problem { module, message }) => {
+                    bail!("agent {module}: {message}")
+                }
+                other => bail!(
+                    "unexpected message while saving policies: {}",
+                    describe(&other)
+                ),
             }
         }
         if cfg.learning == Learning::Independent {
-            std::fs::copy(dir.path("policies/module-0.bin"), dir.path("policy.bin")).context("copying module 0's policy to policy.bin")?;
+            std::fs::copy(dir.path("policies/module-0.bin"), dir.path("policy.bin"))
+                .context("copying module 0's policy to policy.bin")?;
         }
         Ok(())
     }
@@ -234,7 +317,9 @@ fn describe(u: &Up) -> String {
 /// Runs `cfg` as a swarm of processes; writes the same files as `coordinator train`.
 pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<Summary> {
     if cfg.algorithm == Algorithm::Igaps {
-        bail!("IGAPS in the swarm is not implemented yet: use `coordinator train --algorithm igaps`");
+        bail!(
+            "IGAPS in the swarm is not implemented yet: use `coordinator train --algorithm igaps`"
+        );
     }
     let lattice = world::format::initial_lattice(&cfg.robot)?;
     let n = lattice.module_count() as u32;
@@ -242,20 +327,35 @@ pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<S
     agent::init::initial_policy(cfg)?;
     dir.write("run.toml", cfg.to_toml().as_bytes())?;
     let config_path = std::path::absolute(dir.path("run.toml")).context("resolving run.toml")?;
-    let run_id = opts.run_id.clone().unwrap_or_else(|| shared::transport::unique_run_id("swarm"));
+    let run_id = opts
+        .run_id
+        .clone()
+        .unwrap_or_else(|| shared::transport::unique_run_id("swarm"));
     let layout: SwarmLayout = shared::messages::layout_for(&run_id, n, cfg);
     // Stale resources of a crashed earlier run under this id go first.
     if let Err(e) = ipc::cleanup_dead_nodes(&layout) {
         tracing::warn!(error = %e, "cleanup of dead nodes failed");
     }
-    let t = IpcTransport::open(&layout, Peer::Coordinator, &IpcOptions::default()).context("opening the coordinator's endpoint")?;
+    let t = IpcTransport::open(&layout, Peer::Coordinator, &IpcOptions::default())
+        .context("opening the coordinator's endpoint")?;
     let sup = Supervisor::new()?;
-    let mut d = Driver { t, sup, n, step_timeout: opts.step_timeout, interrupted: false };
+    let mut d = Driver {
+        t,
+        sup,
+        n,
+        step_timeout: opts.step_timeout,
+        interrupted: false,
+    };
     let result = drive(&mut d, cfg, dir, &config_path, &run_id, opts);
     // Stop everyone, whatever happened.
     let _ = d.to_world(&CoordinatorToWorld::Shutdown);
     let _ = d.to_agents(&CoordinatorToAgent::Shutdown);
-    let Driver { t, sup, interrupted, .. } = d;
+    let Driver {
+        t,
+        sup,
+        interrupted,
+        ..
+    } = d;
     sup.finish(Duration::from_secs(5));
     drop(t);
     match ipc::remove_run_resources(&layout) {
@@ -292,16 +392,29 @@ fn drive(
         v.extend(extra);
         v
     };
-    d.sup.spawn(Peer::World, &bins.join("world-server"), &[vec!["serve".to_string()], common(vec![])].concat(), &logs.join("world.log"))?;
+    d.sup.spawn(
+        Peer::World,
+        &bins.join("world-server"),
+        &[vec!["serve".to_string()], common(vec![])].concat(),
+        &logs.join("world.log"),
+    )?;
     for i in 0..d.n {
-        d.sup.spawn(Peer::Agent(i), &bins.join("agent"), &common(vec!["--module".into(), i.to_string()]), &logs.join(format!("agent-{i}.log")))?;
+        d.sup.spawn(
+            Peer::Agent(i),
+            &bins.join("agent"),
+            &common(vec!["--module".into(), i.to_string()]),
+            &logs.join(format!("agent-{i}.log")),
+        )?;
     }
     let saved = d.step_timeout;
     d.step_timeout = opts.start_timeout;
     d.register()?;
     d.step_timeout = saved;
 
-    let pb = progress_bar(u64::from(cfg.episodes), &format!("swarm {}", cfg.algorithm.name()));
+    let pb = progress_bar(
+        u64::from(cfg.episodes),
+        &format!("swarm {}", cfg.algorithm.name()),
+    );
     let t0 = Instant::now();
     let mut rows = Vec::with_capacity(cfg.episodes as usize);
     let mut result = Ok(());
@@ -316,7 +429,10 @@ fn drive(
         }
         pb.inc(1);
         if e % 16 == 0 || e + 1 == cfg.episodes {
-            pb.set_message(format!("reward (mean of last 100) {:.2}", smoothed(&rows, 100)));
+            pb.set_message(format!(
+                "reward (mean of last 100) {:.2}",
+                smoothed(&rows, 100)
+            ));
         }
     }
     pb.finish_and_clear();
@@ -325,7 +441,11 @@ fn drive(
     dir.write("curve.csv", curve_csv(&rows).as_bytes())?;
     dir.write(
         "timings.csv",
-        format!("what,seconds\ntotal,{seconds:.6}\nper_episode,{:.9}\n", seconds / rows.len().max(1) as f64).as_bytes(),
+        format!(
+            "what,seconds\ntotal,{seconds:.6}\nper_episode,{:.9}\n",
+            seconds / rows.len().max(1) as f64
+        )
+        .as_bytes(),
     )?;
     result?;
     let beta = cfg.beta.at(cfg.episodes.saturating_sub(1), cfg.episodes);

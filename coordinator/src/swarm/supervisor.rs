@@ -13,7 +13,12 @@ use std::time::Duration;
 #[derive(Debug)]
 pub enum Event {
     /// A child process ended (status text for the report).
-    Exited { who: Peer, pid: u32, status: String, success: bool },
+    Exited {
+        who: Peer,
+        pid: u32,
+        status: String,
+        success: bool,
+    },
     /// The user asked us to stop (SIGINT or SIGTERM).
     Interrupted,
 }
@@ -47,27 +52,35 @@ impl Supervisor {
         let (events_tx, events) = mpsc::channel();
         let tx = events_tx.clone();
         rt.spawn(async move {
-            let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(s) => s,
-                Err(e) => {
-                    tracing::warn!(error = %e, "cannot watch SIGTERM");
-                    return;
-                }
-            };
+            let mut term =
+                match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                    Ok(s) => s,
+                    Err(e) => {
+                        tracing::warn!(error = %e, "cannot watch SIGTERM");
+                        return;
+                    }
+                };
             tokio::select! {
                 _ = tokio::signal::ctrl_c() => {}
                 _ = term.recv() => {}
             }
             let _ = tx.send(Event::Interrupted);
         });
-        Ok(Supervisor { rt, pids: HashMap::new(), events_tx, events, done: HashMap::new() })
+        Ok(Supervisor {
+            rt,
+            pids: HashMap::new(),
+            events_tx,
+            events,
+            done: HashMap::new(),
+        })
     }
 
     /// Starts `program args` as peer `who`, in its own process group (so a Ctrl-C in the
     /// terminal reaches only the coordinator, which then stops everyone in order), with
     /// stderr going to `log`.
     pub fn spawn(&mut self, who: Peer, program: &Path, args: &[String], log: &Path) -> Result<u32> {
-        let log_file = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
+        let log_file =
+            std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
         let _guard = self.rt.enter();
         let mut cmd = tokio::process::Command::new(program);
         cmd.args(args)
@@ -76,7 +89,9 @@ impl Supervisor {
             .stderr(Stdio::from(log_file))
             .process_group(0)
             .kill_on_drop(true);
-        let mut child = cmd.spawn().with_context(|| format!("starting {} ({})", who, program.display()))?;
+        let mut child = cmd
+            .spawn()
+            .with_context(|| format!("starting {} ({})", who, program.display()))?;
         let pid = child.id().unwrap_or(0);
         self.pids.insert(who, pid);
         let tx = self.events_tx.clone();
@@ -87,7 +102,12 @@ impl Supervisor {
                 Ok(s) => (s.to_string(), s.success()),
                 Err(e) => (format!("wait failed: {e}"), false),
             };
-            let _ = tx.send(Event::Exited { who, pid, status, success });
+            let _ = tx.send(Event::Exited {
+                who,
+                pid,
+                status,
+                success,
+            });
             let _ = done_tx.send(());
         });
         Ok(pid)

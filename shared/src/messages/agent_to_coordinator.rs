@@ -8,10 +8,19 @@ pub enum AgentToCoordinator {
     /// The agent for `module` is up.
     Hello { module: u32, pid: u32 },
     /// Pooled learning: my counters of `episode`.
-    Counts { module: u32, episode: u32, counts: WireCounts },
+    Counts {
+        module: u32,
+        episode: u32,
+        counts: WireCounts,
+    },
     /// I applied the update of `episode`; `checksum` is a hash of my parameters;
     /// `moved`: how many of my actions the world reported as executed (asynchronous mode).
-    Updated { module: u32, episode: u32, checksum: u64, moved: u64 },
+    Updated {
+        module: u32,
+        episode: u32,
+        checksum: u64,
+        moved: u64,
+    },
     /// My policy is written.
     Saved { module: u32, path: String },
     /// Something went wrong on my side.

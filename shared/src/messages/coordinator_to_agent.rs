@@ -18,9 +18,17 @@ pub enum CoordinatorToAgent {
     /// counters and answer `Updated`; pooled learners answer `Counts`.
     EpisodeEnd { episode: u32, reward: f64 },
     /// Pooled learning: the sum of every module's counters; apply the update with it.
-    PooledUpdate { episode: u32, reward: f64, counts: WireCounts },
+    PooledUpdate {
+        episode: u32,
+        reward: f64,
+        counts: WireCounts,
+    },
     /// Write your policy to this file (atomically) and answer `Saved`.
-    SavePolicy { path: String, beta: f64, note: String },
+    SavePolicy {
+        path: String,
+        beta: f64,
+        note: String,
+    },
     /// Stop.
     Shutdown,
 }

@@ -8,7 +8,11 @@ pub enum CoordinatorToWorld {
     Welcome,
     /// Reset the lattice to the initial configuration of `modules` modules (IGAPS stages
     /// change it) and run episode `episode` at temperature `beta`.
-    RunEpisode { episode: u32, modules: u32, beta: f64 },
+    RunEpisode {
+        episode: u32,
+        modules: u32,
+        beta: f64,
+    },
     /// Stop: the run is over (or aborted).
     Shutdown,
 }

@@ -80,9 +80,13 @@ pub fn decode<T: DeserializeOwned>(dir: Direction, bytes: &[u8]) -> Result<T, De
     }
     let body = &rest[2..];
     let cfg = bincode::config::standard().with_limit::<{ 64 << 20 }>();
-    let (msg, used) = bincode::serde::decode_from_slice(body, cfg).map_err(|e| DecodeError::Body(e.to_string()))?;
+    let (msg, used) = bincode::serde::decode_from_slice(body, cfg)
+        .map_err(|e| DecodeError::Body(e.to_string()))?;
     if used != body.len() {
-        return Err(DecodeError::Body(format!("{} trailing bytes", body.len() - used)));
+        return Err(DecodeError::Body(format!(
+            "{} trailing bytes",
+            body.len() - used
+        )));
     }
     Ok(msg)
 }
@@ -129,11 +133,20 @@ mod tests {
         ));
         let mut v = b.clone();
         v[1] = 99;
-        assert!(matches!(decode::<u32>(Direction::AgentToCoordinator, &v), Err(DecodeError::Version { .. })));
-        assert_eq!(decode::<u32>(Direction::AgentToCoordinator, &[]), Err(DecodeError::Empty));
+        assert!(matches!(
+            decode::<u32>(Direction::AgentToCoordinator, &v),
+            Err(DecodeError::Version { .. })
+        ));
+        assert_eq!(
+            decode::<u32>(Direction::AgentToCoordinator, &[]),
+            Err(DecodeError::Empty)
+        );
         let mut t = b;
         t.push(0);
-        assert!(matches!(decode::<u32>(Direction::AgentToCoordinator, &t), Err(DecodeError::Body(_))));
+        assert!(matches!(
+            decode::<u32>(Direction::AgentToCoordinator, &t),
+            Err(DecodeError::Body(_))
+        ));
     }
 
     proptest! {
@@ -159,7 +172,11 @@ mod tests {
 /// The largest control message is a pooled counter sum (at most one row per observation,
 /// each row 1 + actions varints of at most 5 bytes) or a handed-over policy (at most one
 /// f64 per table entry).
-pub fn layout_for(run_id: &str, modules: u32, cfg: &crate::config::RunConfig) -> crate::transport::SwarmLayout {
+pub fn layout_for(
+    run_id: &str,
+    modules: u32,
+    cfg: &crate::config::RunConfig,
+) -> crate::transport::SwarmLayout {
     let observations = cfg.observation.count();
     let actions = crate::Action::COUNT;
     let rows = observations.min(modules as usize * cfg.steps as usize);

@@ -7,7 +7,15 @@ pub enum WorldToCoordinator {
     /// The world-server is up.
     Hello { pid: u32, modules: u32 },
     /// An episode ended; the reward is `(sum_x_end - sum_x_start) / modules`.
-    EpisodeDone { episode: u32, modules: u32, sum_x_start: i64, sum_x_end: i64, moves: u64, failed: u64, requests: u64 },
+    EpisodeDone {
+        episode: u32,
+        modules: u32,
+        sum_x_start: i64,
+        sum_x_end: i64,
+        moves: u64,
+        failed: u64,
+        requests: u64,
+    },
     /// The world-server refused something (a bad request from an agent) or failed.
     Problem { message: String },
 }
