@@ -1,4 +1,3 @@
-#![allow(unexpected_cfgs)]
 //! Types every process of the system shares: actions, observations, configuration,
 //! the policy file format, seeded random streams, the wire messages and the transport.
 //!
@@ -8,12 +7,10 @@
 
 pub mod action;
 pub mod config;
-#[cfg(not(no_transport))]
 pub mod messages;
 pub mod observation;
 pub mod policy_file;
 pub mod rng;
-#[cfg(not(no_transport))] // lets the other crates build while the transport is written
 pub mod transport;
 
 pub use action::{Action, Dir};
