@@ -21,7 +21,7 @@ pub fn bin(name: &str) -> PathBuf {
     let p = bin_dir().join(name);
     assert!(
         p.exists(),
-        "{} not found: run the tests with `cargo test --workspace` so the binaries are built",
+        "{} not found: build the binaries first (`cargo build --workspace --release && cargo test --workspace --release`)",
         p.display()
     );
     p
