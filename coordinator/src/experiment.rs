@@ -37,6 +37,7 @@ use crate::plot::{errorbar_plot, reward_plot, Band, ErrorSeries, HLine};
 use crate::train::{progress_bar, run_engine};
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
+use plotters::prelude::SeriesLabelPosition;
 use shared::config::{Algorithm, IgapsSchedule, RobotSpec, RunConfig};
 use shared::rng::{self, RngCore, Stream};
 use shared::ObservationModel;
@@ -93,6 +94,10 @@ pub struct ExperimentArgs {
     /// LLGAPS's learning rate (default: the one chosen by the sweep in docs/RESULTS.md).
     #[arg(long)]
     pub llgaps_alpha: Option<f64>,
+    /// Do not run: read the runs already in --out (same settings) and write the CSVs and
+    /// plots again.
+    #[arg(long)]
+    pub replot: bool,
 }
 
 /// The settings an experiment runs with when not told otherwise.
@@ -547,6 +552,61 @@ fn run_task(
     })
 }
 
+/// Reads back the runs of `plan` that [`execute_plan`] wrote under `out`.
+pub fn load_plan(plan: &Plan, out: &std::path::Path) -> Result<Vec<Vec<RunOutcome>>> {
+    let all: Vec<&Condition> = plan.conditions.iter().chain(&plan.baselines).collect();
+    let mut results = Vec::with_capacity(all.len());
+    for (ci, c) in all.iter().enumerate() {
+        let runs = if ci < plan.conditions.len() {
+            plan.runs
+        } else {
+            1
+        };
+        let mut v = Vec::with_capacity(runs);
+        for r in 0..runs {
+            let dir = out.join(&c.key).join(format!("run-{r:02}"));
+            let rows = crate::output::read_curve(&dir.join("curve.csv"))?;
+            let cfg = RunConfig::load(&dir.join("run.toml"))
+                .with_context(|| format!("{}: run.toml", dir.display()))?;
+            if rows.len() != cfg.episodes as usize || (!c.baseline && cfg.episodes != plan.episodes)
+            {
+                bail!(
+                    "{}: {} episodes saved, the settings ask for {} (rerun without --replot, or give the same --episodes)",
+                    dir.display(),
+                    rows.len(),
+                    if c.baseline { cfg.episodes } else { plan.episodes }
+                );
+            }
+            let seconds = std::fs::read_to_string(dir.join("timings.csv"))
+                .ok()
+                .and_then(|t| {
+                    t.lines()
+                        .find_map(|l| l.strip_prefix("total,"))
+                        .and_then(|v| v.trim().parse().ok())
+                })
+                .unwrap_or(0.0);
+            let target_from = match std::fs::read_to_string(dir.join("stages.csv")) {
+                Ok(t) => t
+                    .lines()
+                    .last()
+                    .and_then(|l| l.split(',').nth(2))
+                    .and_then(|v| v.parse().ok())
+                    .with_context(|| format!("{}: stages.csv", dir.display()))?,
+                Err(_) => 0,
+            };
+            v.push(RunOutcome {
+                seed: cfg.seed,
+                rewards: rows.iter().map(|e| e.reward).collect(),
+                seconds,
+                stages: None,
+                target_from,
+            });
+        }
+        results.push(v);
+    }
+    Ok(results)
+}
+
 /// Mean and standard error across runs of each run's smoothed curve (smoothed over its
 /// target-robot part only), every `stride` episodes, from the first episode at which
 /// every run is on the target robot.
@@ -613,6 +673,10 @@ pub struct ConditionSummary {
     pub conv_median: f64,
     pub reach_mean: f64,
     pub reach_se: f64,
+    /// Mean reward over every episode of a run (the area under its learning curve per
+    /// episode), averaged over runs.
+    pub overall_mean: f64,
+    pub overall_se: f64,
     pub converged: usize,
     pub seconds_mean: f64,
 }
@@ -677,6 +741,7 @@ pub fn analyze(plan: &Plan, results: &[Vec<RunOutcome>]) -> Analysis {
             let finals: Vec<f64> = conv.iter().map(|k| k.final_level).collect();
             let times: Vec<f64> = conv.iter().map(|k| k.censored() as f64).collect();
             let reach: Vec<f64> = conv.iter().map(|k| k.reach_censored() as f64).collect();
+            let overall: Vec<f64> = runs.iter().map(|o| stats::mean(&o.rewards)).collect();
             ConditionSummary {
                 key: c.key.clone(),
                 label: c.label.clone(),
@@ -690,6 +755,8 @@ pub fn analyze(plan: &Plan, results: &[Vec<RunOutcome>]) -> Analysis {
                 conv_median: stats::median(&times),
                 reach_mean: stats::mean(&reach),
                 reach_se: stats::std_error(&reach),
+                overall_mean: stats::mean(&overall),
+                overall_se: stats::std_error(&overall),
                 converged: conv.iter().filter(|k| k.episodes.is_some()).count(),
                 seconds_mean: stats::mean(&runs.iter().map(|r| r.seconds).collect::<Vec<_>>()),
             }
@@ -738,11 +805,11 @@ pub fn report(plan: &Plan, results: &[Vec<RunOutcome>], out: &std::path::Path) -
     }
     dir.write("runs.csv", s.as_bytes())?;
     // summary.csv
-    let mut s = String::from("condition,label,group,modules,runs,final_mean,final_se,convergence_mean,convergence_se,convergence_median,reach_mean,reach_se,converged_runs,seconds_per_run\n");
+    let mut s = String::from("condition,label,group,modules,runs,final_mean,final_se,convergence_mean,convergence_se,convergence_median,reach_mean,reach_se,overall_mean,overall_se,converged_runs,seconds_per_run\n");
     for m in &an.summaries {
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{:.4},{:.4},{:.1},{:.1},{:.1},{:.1},{:.1},{},{:.3}",
+            "{},{},{},{},{},{:.4},{:.4},{:.1},{:.1},{:.1},{:.1},{:.1},{:.4},{:.4},{},{:.3}",
             m.key,
             quote(&m.label),
             quote(&m.group),
@@ -755,6 +822,8 @@ pub fn report(plan: &Plan, results: &[Vec<RunOutcome>], out: &std::path::Path) -
             m.conv_median,
             m.reach_mean,
             m.reach_se,
+            m.overall_mean,
+            m.overall_se,
             m.converged,
             m.seconds_mean
         );
@@ -908,6 +977,7 @@ pub fn report(plan: &Plan, results: &[Vec<RunOutcome>], out: &std::path::Path) -
             "modules",
             "episodes to converge",
             &series(&|m| (m.conv_mean, m.conv_se)),
+            SeriesLabelPosition::LowerRight,
         )?;
         plots.push(file);
         let file = format!("{}-reach.png", plan.name.name());
@@ -917,6 +987,7 @@ pub fn report(plan: &Plan, results: &[Vec<RunOutcome>], out: &std::path::Path) -
             "modules",
             "episodes to first reach the final level's band",
             &series(&|m| (m.reach_mean, m.reach_se)),
+            SeriesLabelPosition::UpperLeft,
         )?;
         plots.push(file);
         let file = format!("{}-final.png", plan.name.name());
@@ -939,6 +1010,7 @@ pub fn report(plan: &Plan, results: &[Vec<RunOutcome>], out: &std::path::Path) -
             "modules",
             "reward (cells East per episode)",
             &final_series,
+            SeriesLabelPosition::UpperRight,
         )?;
         plots.push(file);
     }
@@ -1066,6 +1138,16 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         conditions = plan.conditions.len(),
         "starting"
     );
+    if args.replot {
+        let results = load_plan(&plan, &out)?;
+        let text = report(&plan, &results, &out)?;
+        print!("{text}");
+        println!(
+            "outputs (re-plotted from the saved runs) in {}",
+            out.display()
+        );
+        return Ok(());
+    }
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let t0 = Instant::now();
     let results = execute_plan(&plan, &out, jobs, true)?;
@@ -1189,6 +1271,15 @@ mod tests {
         // Different runs of a condition have different seeds.
         assert_ne!(a[0][0].seed, a[0][1].seed);
         let text = report(&p, &a, &dir.join("a")).expect("report");
+        let back = load_plan(&p, &dir.join("a")).expect("reads back");
+        for (x, y) in a.iter().zip(&back) {
+            for (rx, ry) in x.iter().zip(y) {
+                assert_eq!(
+                    (rx.seed, &rx.rewards, rx.target_from),
+                    (ry.seed, &ry.rewards, ry.target_from)
+                );
+            }
+        }
         assert!(text.contains(RANDOM));
         assert!(text.contains("GAPS"));
         for f in [

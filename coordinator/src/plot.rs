@@ -206,6 +206,7 @@ pub fn errorbar_plot(
     x_label: &str,
     y_label: &str,
     series: &[ErrorSeries],
+    legend: SeriesLabelPosition,
 ) -> Result<(), PlotError> {
     register_font()?;
     let all: Vec<(f64, f64, f64)> = series
@@ -282,7 +283,7 @@ pub fn errorbar_plot(
     }
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
+        .position(legend)
         .background_style(WHITE.mix(0.9))
         .border_style(BLACK)
         .label_font((FAMILY, 16))
@@ -327,7 +328,15 @@ mod tests {
             label: "GAPS".into(),
             points: vec![(4.0, 100.0, 10.0), (6.0, 300.0, 30.0)],
         }];
-        errorbar_plot(&p, "test", "modules", "episodes", &s).expect("draws");
+        errorbar_plot(
+            &p,
+            "test",
+            "modules",
+            "episodes",
+            &s,
+            SeriesLabelPosition::UpperLeft,
+        )
+        .expect("draws");
         assert!(std::fs::metadata(&p).expect("file").len() > 1000);
         assert!(reward_plot(&p, "x", "x", "y", &[], &[]).is_err());
         std::fs::remove_dir_all(&dir).ok();

@@ -308,7 +308,7 @@ pub fn write_gif(tr: &Trajectory, delay_ms: u32, path: &Path) -> Result<(), Rend
     let (lo, hi) = view(tr);
     let cols = hi.x - lo.x + 1;
     let rows = hi.y - lo.y + 1;
-    let cs = (900 / (cols + 1)).clamp(4, 32);
+    let cs = (640 / (cols + 1)).clamp(4, 24);
     let top = 26;
     let (w, h) = ((cols * cs + 12) as u32, (top + rows * cs + 16) as u32);
     if w > 4000 || h > 4000 {
