@@ -95,7 +95,6 @@ fn fig2a_writes_runs_summary_tests_and_a_plot() {
 }
 
 #[test]
-#[ignore = "work in progress: expects fig2b-reach.png, which the committed experiment code does not write yet"]
 fn fig2b_and_obstacles_plot_what_they_measure() {
     let sc = Scratch::new("fig2b");
     let out = sc.join("fig2b");
