@@ -209,11 +209,13 @@ fn base(
     observation: ObservationModel,
     episodes: u32,
 ) -> RunConfig {
-    let mut c = RunConfig::default();
-    c.algorithm = algorithm;
-    c.robot = robot;
-    c.observation = observation;
-    c.episodes = episodes;
+    let mut c = RunConfig {
+        algorithm,
+        robot,
+        observation,
+        episodes,
+        ..RunConfig::default()
+    };
     if algorithm == Algorithm::Llgaps {
         c.features = Some(agent::features::default_for(observation).to_string());
         c.alpha = LLGAPS_ALPHA;

@@ -105,13 +105,15 @@ pub fn simulate(
     beta: f64,
     title: &str,
 ) -> Trajectory {
-    let mut cfg = RunConfig::default();
-    cfg.algorithm = Algorithm::Handcoded; // no updates
-    cfg.observation = policy.as_dyn().observation();
-    cfg.steps = steps;
-    cfg.seed = seed;
-    cfg.episodes = 1;
-    cfg.beta = BetaSchedule::constant(beta);
+    let cfg = RunConfig {
+        algorithm: Algorithm::Handcoded, // no updates
+        observation: policy.as_dyn().observation(),
+        steps,
+        seed,
+        episodes: 1,
+        beta: BetaSchedule::constant(beta),
+        ..RunConfig::default()
+    };
     let obstacles = lattice.obstacles().to_vec();
     let mut engine = Engine::with_policy(&cfg, lattice, policy);
     let mut frames = vec![engine.lattice.positions().to_vec()];
