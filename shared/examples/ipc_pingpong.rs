@@ -31,7 +31,11 @@ fn main() -> Result<(), Error> {
         let run_id = args.get(1).ok_or("child: missing run id")?.clone();
         let raw = args.get(2).map(String::as_str) == Some("raw");
         let layout = SwarmLayout::new(run_id, 1, 1024);
-        return if raw { raw::child(&layout) } else { child(&layout) };
+        return if raw {
+            raw::child(&layout)
+        } else {
+            child(&layout)
+        };
     }
     let mut rounds: u32 = 200_000;
     let mut raw = false;
@@ -56,7 +60,10 @@ fn main() -> Result<(), Error> {
     // Everything is dropped by now; delete iceoryx2's per-prefix leftovers.
     let removed = tipc::remove_run_resources(&layout)?;
     let left = tipc::run_resources(&layout)?;
-    println!("cleanup: removed {removed} leftover path(s), {} remain", left.len());
+    println!(
+        "cleanup: removed {removed} leftover path(s), {} remain",
+        left.len()
+    );
     result
 }
 
@@ -110,7 +117,11 @@ fn cpu_now() -> Result<Cpu, Error> {
     let utime: u64 = f.get(11).ok_or("bad stat")?.parse()?;
     let stime: u64 = f.get(12).ok_or("bad stat")?.parse()?;
     let sched = std::fs::read_to_string("/proc/self/schedstat")?;
-    let sched_ns: u64 = sched.split_whitespace().next().ok_or("bad schedstat")?.parse()?;
+    let sched_ns: u64 = sched
+        .split_whitespace()
+        .next()
+        .ok_or("bad schedstat")?
+        .parse()?;
     let status = std::fs::read_to_string("/proc/self/status")?;
     let voluntary_switches = status
         .lines()
@@ -165,7 +176,10 @@ fn parent(layout: &SwarmLayout, rounds: u32, idle: Duration) -> Result<(), Error
 
     // idle: the child blocks in recv for `idle`, then reports; meanwhile we
     // block in recv waiting for that report
-    world.send_ctrl(Peer::Agent(0), format!("idle {}", idle.as_secs_f64()).as_bytes())?;
+    world.send_ctrl(
+        Peer::Agent(0),
+        format!("idle {}", idle.as_secs_f64()).as_bytes(),
+    )?;
     let before = cpu_now()?;
     let t0 = Instant::now();
     let msg = world.recv(idle + TIMEOUT)?;
@@ -186,7 +200,8 @@ fn parent(layout: &SwarmLayout, rounds: u32, idle: Duration) -> Result<(), Error
 }
 
 fn child(layout: &SwarmLayout) -> Result<(), Error> {
-    let mut agent: IpcTransport = IpcTransport::open(layout, Peer::Agent(0), &IpcOptions::default())?;
+    let mut agent: IpcTransport =
+        IpcTransport::open(layout, Peer::Agent(0), &IpcOptions::default())?;
     agent.send_ctrl(Peer::World, b"ready")?;
     loop {
         match agent.recv(TIMEOUT)? {
@@ -235,8 +250,8 @@ mod raw {
     }
 
     fn open(layout: &SwarmLayout, me: &str, other: &str) -> Result<End, Error> {
-        let mut config = iceoryx2::config::Config::default();
-        config.global.prefix = FileName::new(tipc::run_prefix(&layout.run_id).as_bytes())?;
+        // same namespace and root directory as the transport
+        let config = tipc::run_config(layout, &IpcOptions::default())?;
         let node = NodeBuilder::new()
             .name(&NodeName::new(me)?)
             .config(&config)
@@ -256,6 +271,7 @@ mod raw {
         let event = |to: &str| {
             node.service_builder(&ServiceName::new(&format!("raw/{to}/wake")).expect("valid name"))
                 .event()
+                .event_id_max_value(7)
                 .max_notifiers(2)
                 .max_listeners(2)
                 .max_nodes(4)

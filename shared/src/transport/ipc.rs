@@ -39,6 +39,19 @@
 //! [`TransportError::ReceiverFull`]. The state broadcast is the opposite: safe
 //! overflow enabled, observers lose the oldest states, the world never waits.
 //!
+//! # Start-up and shut-down
+//!
+//! A send to a peer whose inbox does not exist yet fails with
+//! [`TransportError::NotConnected`] (use [`Transport::wait_connected`]). A
+//! subtle iceoryx2 property: a receiver connects to a new publisher only when
+//! it next receives; if the publisher is dropped before that, everything it
+//! sent is lost silently. Therefore, after the first delivery to a peer, the
+//! endpoint sends it a tiny internal probe; the peer's next drain connects to
+//! all of the sender's ports and answers. Dropping an endpoint (or
+//! [`IpcTransport::close`]) waits up to [`IpcOptions::linger`] for the
+//! answers of live peers that have not confirmed yet (normally none: they
+//! confirmed long before). Probes and answers never reach the application.
+//!
 //! # Ordering
 //!
 //! Messages from one sender are delivered in the order they were sent, across
@@ -58,11 +71,14 @@
 //!
 //! iceoryx2 0.10 keeps its files in two places, every name beginning with the
 //! run prefix: `/dev/shm/<prefix>*` (POSIX shared memory: data segments,
-//! dynamic service configs, connections, node management) and
-//! `/tmp/iceoryx2/**/<prefix>*` (static service configs under `services/`,
-//! node monitors, details and tags under `nodes/`, unix datagram sockets for
-//! events). When every endpoint of a run is dropped iceoryx2 removes all of
-//! them; [`remove_run_resources`] deletes whatever a crashed run left behind.
+//! dynamic service configs, connections, node monitors) and its root
+//! directory, by default `/tmp/iceoryx2/`, here [`IPC_ROOT`] =
+//! `/dev/shm/iceoryx2/` (static service configs `services/<prefix>*.service`,
+//! node details and tags `nodes/<node id>/<prefix>*`, unix datagram sockets of
+//! event listeners `<prefix>*.event`). When every endpoint of a run is
+//! dropped iceoryx2 removes all of them except one persistent segment per
+//! prefix, the node-id counter `/dev/shm/<prefix><hash>_node.<version>.global_mgmt`;
+//! [`remove_run_resources`] deletes that and whatever a crashed run left.
 
 use std::collections::{HashMap, VecDeque};
 use std::path::{Path, PathBuf};
@@ -86,8 +102,8 @@ use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
 use super::{
-    HotFrame, Incoming, Peer, StateBroadcast, StateObserver, SwarmLayout, Transport,
-    TransportError,
+    deadline_after, remaining, HotFrame, Incoming, Peer, StateBroadcast, StateObserver,
+    SwarmLayout, Transport, TransportError,
 };
 
 /// The thread-safe variant of the iceoryx2 backend (`Send`).
@@ -95,7 +111,9 @@ pub type IpcTransportThreadsafe = IpcTransport<ipc_threadsafe::Service>;
 
 /// Event id a sender notifies after each message.
 const EVENT_MAIL: usize = 1;
-/// Greatest event id used (services are created with this maximum).
+/// Greatest event id used (services are created with this maximum). Keep it
+/// small: every listener wake-up scans all ids; iceoryx2's default of 255
+/// cost ~5 us per ping-pong round trip.
 const EVENT_ID_MAX: usize = 7;
 /// Spare publisher/notifier slots per inbox (restarted senders whose dead
 /// predecessor was not cleaned up yet).
@@ -157,6 +175,11 @@ pub struct IpcOptions {
     /// How long opening retries transient iceoryx2 failures (another process
     /// is creating or removing the same service right now).
     pub open_timeout: Duration,
+    /// How long dropping an endpoint waits, at most, for peers that have not
+    /// yet confirmed their connection (see [`IpcTransport::close`]). Without
+    /// it, messages sent shortly before exiting to a peer that has not
+    /// received since we opened are lost. 0 disables the wait.
+    pub linger: Duration,
 }
 
 impl Default for IpcOptions {
@@ -166,22 +189,34 @@ impl Default for IpcOptions {
             auto_cleanup_dead_nodes: false,
             send_timeout: Duration::from_secs(1),
             open_timeout: Duration::from_secs(5),
+            linger: Duration::from_secs(1),
         }
     }
 }
 
 /// Prefix of every iceoryx2 resource of the run `run_id`: `rl-<id>_`, where
-/// `<id>` keeps `[A-Za-z0-9]` and maps everything else to `-` (plus a hash of
-/// the original when that changed something or it was long). Since `<id>`
-/// never contains `_`, the prefix of one run is never a prefix of another's.
+/// `<id>` keeps `[A-Za-z0-9-]` and maps everything else to `-`; if that
+/// changed something or `<id>` is longer than 24 characters it is cut to 16
+/// and a 48-bit hash of the original is appended (at most 33 characters in
+/// all: unix socket paths of iceoryx2 events must stay below 108 bytes).
+/// Since `<id>` never contains `_`, no run's prefix is a prefix of another's.
 pub fn run_prefix(run_id: &str) -> String {
     let mut id: String = run_id
         .chars()
-        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '-'
+            }
+        })
         .collect();
-    if id != run_id || id.len() > 48 {
-        id.truncate(40);
-        id.push_str(&format!("-{:016x}", fnv1a(run_id.as_bytes())));
+    if id != run_id || id.len() > 24 {
+        id.truncate(16);
+        id.push_str(&format!(
+            "-{:012x}",
+            fnv1a(run_id.as_bytes()) & 0xffff_ffff_ffff
+        ));
     }
     format!("rl-{id}_")
 }
@@ -195,14 +230,29 @@ fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
+/// Where iceoryx2 keeps its non-shared-memory files (static service configs,
+/// node monitors/details/tags, event sockets). iceoryx2's default is
+/// `/tmp/iceoryx2/`, which on this host is a disk: every static file is
+/// fsync'ed, and opening the endpoints of a 32-agent swarm took 3.8 s there
+/// against 0.23 s on tmpfs. Identical for every process of the project.
+#[cfg(target_os = "linux")]
+pub const IPC_ROOT: &str = "/dev/shm/iceoryx2/";
+
 /// The iceoryx2 config of a run: iceoryx2 defaults (deliberately *not* the
 /// global config, which depends on config files and the working directory),
-/// the run's prefix, and the dead-node cleanup switches.
+/// the root [`IPC_ROOT`], the run's prefix, and the dead-node cleanup switches.
 pub fn run_config(layout: &SwarmLayout, options: &IpcOptions) -> Result<Config, TransportError> {
     let mut config = Config::default();
     let prefix = run_prefix(&layout.run_id);
     config.global.prefix = FileName::new(prefix.as_bytes())
         .map_err(|e| TransportError::InvalidLayout(format!("run prefix {prefix:?}: {e:?}")))?;
+    #[cfg(target_os = "linux")]
+    {
+        let root = iceoryx2::prelude::Path::new(IPC_ROOT.as_bytes()).map_err(|e| {
+            TransportError::InvalidLayout(format!("iceoryx2 root {IPC_ROOT:?}: {e:?}"))
+        })?;
+        config.global.set_root_path(&root);
+    }
     let auto = options.auto_cleanup_dead_nodes;
     config.global.node.cleanup_dead_nodes_on_creation = auto;
     config.global.node.cleanup_dead_nodes_on_destruction = auto;
@@ -217,17 +267,33 @@ pub fn run_config(layout: &SwarmLayout, options: &IpcOptions) -> Result<Config, 
 pub struct MsgHeader {
     /// [`peer_code`] of the sender.
     pub sender: u32,
-    pub reserved: u32,
+    /// Transport-internal message kinds ([`FLAG_PROBE`], [`FLAG_PROBE_ACK`]);
+    /// 0 for application messages.
+    pub flags: u32,
     /// Sequence number of the message on the sender→receiver pair, shared by
     /// hot and control messages; incremented only on successful delivery.
     pub seq: u64,
 }
+
+/// Internal control message "tell me when you are connected to my ports".
+pub const FLAG_PROBE: u32 = 1;
+/// Internal answer to [`FLAG_PROBE`]: the receiver has connected its
+/// subscribers to every port of the prober and drained everything before it.
+pub const FLAG_PROBE_ACK: u32 = 2;
 
 fn peer_code(p: Peer) -> u32 {
     match p {
         Peer::World => u32::MAX,
         Peer::Coordinator => u32::MAX - 1,
         Peer::Agent(i) => i,
+    }
+}
+
+fn code_peer(code: u32) -> Peer {
+    match code {
+        u32::MAX => Peer::World,
+        c if c == u32::MAX - 1 => Peer::Coordinator,
+        i => Peer::Agent(i),
     }
 }
 
@@ -285,6 +351,12 @@ fn service_name(name: &str) -> Result<ServiceName, TransportError> {
         service: name.into(),
         reason: format!("invalid service name: {e:?}"),
     })
+}
+
+fn open_deadline(options: &IpcOptions) -> Instant {
+    let now = Instant::now();
+    now.checked_add(options.open_timeout)
+        .unwrap_or(now + Duration::from_secs(3600))
 }
 
 /// Retries `f` on transient failures until `deadline`.
@@ -519,6 +591,13 @@ struct Outbox<S: Service> {
     services: InboxServices<S>,
     next_seq: u64,
     delivered: bool,
+    /// An application message was delivered (internal answers do not count).
+    app_delivered: bool,
+    /// A probe was sent after the first delivery.
+    probe_sent: bool,
+    /// The receiver acknowledged a probe: it is connected to all our ports,
+    /// so what we send stays receivable even after we exit.
+    confirmed: bool,
 }
 
 struct StateOutbox<S: Service> {
@@ -541,6 +620,8 @@ pub struct IpcTransport<S: Service = ipc::Service> {
     me: Peer,
     layout: SwarmLayout,
     send_timeout: Duration,
+    linger: Duration,
+    closed: bool,
     queue: VecDeque<Incoming>,
     reorder: Reorder,
     listener: Listener<S>,
@@ -560,6 +641,16 @@ impl<S: Service> std::fmt::Debug for IpcTransport<S> {
             .field("run_id", &self.layout.run_id)
             .field("queued", &self.queue.len())
             .finish_non_exhaustive()
+    }
+}
+
+impl<S: Service> Drop for IpcTransport<S> {
+    fn drop(&mut self) {
+        if !self.closed && !self.linger.is_zero() {
+            if let Err(e) = self.close(self.linger) {
+                tracing::debug!(error = %e, "close on drop failed");
+            }
+        }
     }
 }
 
@@ -586,7 +677,7 @@ impl<S: Service> IpcTransport<S> {
         options: &IpcOptions,
         config: &Config,
     ) -> Result<Self, TransportError> {
-        let deadline = Instant::now() + options.open_timeout;
+        let deadline = open_deadline(options);
         let node = create_node::<S>(&me.name(), config, options)?;
         if options.signal_handling == SignalHandlingMode::HandleTerminationRequests {
             // iceoryx2 installs its capture handlers lazily, on the first
@@ -658,6 +749,9 @@ impl<S: Service> IpcTransport<S> {
                     services,
                     next_seq: 0,
                     delivered: false,
+                    app_delivered: false,
+                    probe_sent: false,
+                    confirmed: false,
                 },
             );
         }
@@ -697,6 +791,8 @@ impl<S: Service> IpcTransport<S> {
             me,
             layout: layout.clone(),
             send_timeout: options.send_timeout,
+            linger: options.linger,
+            closed: false,
             queue: VecDeque::new(),
             reorder: Reorder::default(),
             listener,
@@ -746,6 +842,7 @@ impl<S: Service> IpcTransport<S> {
     fn send_with(
         &mut self,
         to: Peer,
+        flags: u32,
         mut attempt: impl FnMut(&mut Outbox<S>, MsgHeader) -> Result<usize, TransportError>,
     ) -> Result<(), TransportError> {
         let sender = peer_code(self.me);
@@ -756,17 +853,22 @@ impl<S: Service> IpcTransport<S> {
         loop {
             let header = MsgHeader {
                 sender,
-                reserved: 0,
+                flags,
                 seq: ob.next_seq,
             };
             let recipients = attempt(ob, header)?;
             if recipients > 0 {
                 ob.delivered = true;
+                ob.app_delivered |= flags == 0;
                 ob.next_seq += 1;
-                return ob.notifier.notify().map(|_| ()).map_err(|e| TransportError::Send {
-                    to,
-                    reason: format!("notify failed: {e:?}"),
-                });
+                return ob
+                    .notifier
+                    .notify()
+                    .map(|_| ())
+                    .map_err(|e| TransportError::Send {
+                        to,
+                        reason: format!("notify failed: {e:?}"),
+                    });
             }
             let receiver_exists = ob.services.hot.dynamic_config().number_of_subscribers() > 0
                 && ob.services.ctrl.dynamic_config().number_of_subscribers() > 0;
@@ -787,13 +889,125 @@ impl<S: Service> IpcTransport<S> {
         }
     }
 
+    fn send_ctrl_flagged(
+        &mut self,
+        to: Peer,
+        flags: u32,
+        bytes: &[u8],
+    ) -> Result<(), TransportError> {
+        let waited = self.send_timeout;
+        self.send_with(to, flags, |ob, header| {
+            let mut sample =
+                ob.ctrl
+                    .loan_slice_uninit(bytes.len())
+                    .map_err(|e| TransportError::Send {
+                        to,
+                        reason: format!("loan of {} bytes failed: {e:?}", bytes.len()),
+                    })?;
+            *sample.user_header_mut() = header;
+            sample
+                .write_from_slice(bytes)
+                .send()
+                .map_err(|e| Self::map_send_err(to, waited, e))
+        })
+    }
+
+    /// After the first delivery to `to`, asks it to confirm its connection.
+    fn probe_once(&mut self, to: Peer) {
+        let Some(ob) = self.outboxes.get(&to) else {
+            return;
+        };
+        if ob.probe_sent || ob.confirmed {
+            return;
+        }
+        match self.send_ctrl_flagged(to, FLAG_PROBE, &[]) {
+            Ok(()) => {
+                if let Some(ob) = self.outboxes.get_mut(&to) {
+                    ob.probe_sent = true;
+                }
+            }
+            Err(e) => {
+                tracing::debug!(peer = %to, error = %e, "connection probe not sent, will retry")
+            }
+        }
+    }
+
+    /// Handles transport-internal messages found by a drain.
+    fn handle_internal(&mut self, probes: Vec<u32>, acks: Vec<u32>) {
+        for code in acks {
+            if let Some(ob) = self.outboxes.get_mut(&code_peer(code)) {
+                ob.confirmed = true;
+            }
+        }
+        if probes.is_empty() {
+            return;
+        }
+        // Connect to every port registered so far (the prober's ports were
+        // registered before it sent the probe), then answer.
+        let _ = self.hot_sub.update_connections();
+        let _ = self.ctrl_sub.update_connections();
+        for code in probes {
+            let peer = code_peer(code);
+            if !self.outboxes.contains_key(&peer) {
+                continue;
+            }
+            if let Err(e) = self.send_ctrl_flagged(peer, FLAG_PROBE_ACK, &[]) {
+                tracing::debug!(peer = %peer, error = %e, "probe answer not sent");
+            }
+        }
+    }
+
+    /// Makes sure everything sent so far stays receivable after this endpoint
+    /// is gone: waits (receiving meanwhile, at most `linger`) until every live
+    /// peer we delivered to has confirmed it is connected to our ports.
+    /// Returns whether all confirmed. Messages received meanwhile stay queued.
+    /// Called by `Drop` with [`IpcOptions::linger`].
+    pub fn close(&mut self, linger: Duration) -> Result<bool, TransportError> {
+        self.closed = true;
+        let deadline = deadline_after(linger);
+        let pending = |t: &Self| -> Vec<Peer> {
+            t.outboxes
+                .iter()
+                .filter(|(p, ob)| {
+                    ob.app_delivered && !ob.confirmed && t.peer_connected(**p).unwrap_or(false)
+                })
+                .map(|(p, _)| *p)
+                .collect()
+        };
+        for peer in pending(self) {
+            self.probe_once(peer);
+        }
+        loop {
+            let waiting = pending(self);
+            if waiting.is_empty() {
+                return Ok(true);
+            }
+            let left = remaining(deadline);
+            if left.is_zero() {
+                tracing::debug!(?waiting, "closing without confirmation from these peers");
+                return Ok(false);
+            }
+            match self
+                .listener
+                .timed_wait(|_| {}, left.min(Duration::from_millis(10)))
+            {
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => return Err(wait_err(e)),
+            }
+            self.drain()?;
+        }
+    }
+
     /// Whether `peer`'s endpoint is currently open (its inbox subscribers and
     /// listener exist). Cheap: reads the services' dynamic configs.
     pub fn peer_connected(&self, peer: Peer) -> Result<bool, TransportError> {
         let ob = self
             .outboxes
             .get(&peer)
-            .ok_or(TransportError::NotRoutable { from: self.me, to: peer })?;
+            .ok_or(TransportError::NotRoutable {
+                from: self.me,
+                to: peer,
+            })?;
         Ok(ob.services.hot.dynamic_config().number_of_subscribers() > 0
             && ob.services.ctrl.dynamic_config().number_of_subscribers() > 0
             && ob.services.wake.dynamic_config().number_of_listeners() > 0)
@@ -824,9 +1038,24 @@ impl<S: Service> IpcTransport<S> {
             self.drain_subscribers(&mut batch)?;
         }
         self.order_batch(&mut batch);
+        let (mut probes, mut acks) = (Vec::new(), Vec::new());
         for (h, m) in batch {
-            self.reorder.expected.insert(h.sender, h.seq.wrapping_add(1));
-            self.queue.push_back(m);
+            self.reorder
+                .expected
+                .insert(h.sender, h.seq.wrapping_add(1));
+            match h.flags {
+                0 => self.queue.push_back(m),
+                FLAG_PROBE => probes.push(h.sender),
+                FLAG_PROBE_ACK => acks.push(h.sender),
+                f => tracing::warn!(
+                    flags = f,
+                    sender = h.sender,
+                    "unknown internal message dropped"
+                ),
+            }
+        }
+        if !probes.is_empty() || !acks.is_empty() {
+            self.handle_internal(probes, acks);
         }
         Ok(())
     }
@@ -849,9 +1078,7 @@ impl<S: Service> IpcTransport<S> {
         }
         loop {
             match self.ctrl_sub.receive() {
-                Ok(Some(s)) => {
-                    batch.push((*s.user_header(), Incoming::Ctrl(s.payload().to_vec())))
-                }
+                Ok(Some(s)) => batch.push((*s.user_header(), Incoming::Ctrl(s.payload().to_vec()))),
                 Ok(None) => break,
                 Err(e) => {
                     return Err(TransportError::Receive {
@@ -888,13 +1115,20 @@ impl<S: Service> IpcTransport<S> {
             slots.entry(h.sender).or_default().push(i);
         }
         for idx in slots.values() {
-            if idx.len() < 2 || idx.windows(2).all(|w| batch[w[0]].0.seq <= batch[w[1]].0.seq) {
+            if idx.len() < 2
+                || idx
+                    .windows(2)
+                    .all(|w| batch[w[0]].0.seq <= batch[w[1]].0.seq)
+            {
                 continue;
             }
             let mut items: Vec<(MsgHeader, Incoming)> = idx
                 .iter()
                 .map(|&i| {
-                    std::mem::replace(&mut batch[i], (MsgHeader::default(), Incoming::Ctrl(Vec::new())))
+                    std::mem::replace(
+                        &mut batch[i],
+                        (MsgHeader::default(), Incoming::Ctrl(Vec::new())),
+                    )
                 })
                 .collect();
             items.sort_by_key(|(h, _)| h.seq);
@@ -918,26 +1152,6 @@ impl<S: Service> IpcTransport<S> {
             Err(e) => Err(wait_err(e)),
         }
     }
-
-    /// Waits (polling the services' dynamic configs every few milliseconds)
-    /// until `peer`'s endpoint is open, at most `timeout`. For start-up: a
-    /// message sent before the receiver opened its inbox is refused with
-    /// [`TransportError::NotConnected`].
-    pub fn wait_connected(&mut self, peer: Peer, timeout: Duration) -> Result<bool, TransportError> {
-        let deadline = Instant::now() + timeout;
-        let mut nap = Duration::from_micros(500);
-        loop {
-            if self.peer_connected(peer)? {
-                return Ok(true);
-            }
-            let now = Instant::now();
-            if now >= deadline {
-                return Ok(false);
-            }
-            std::thread::sleep(nap.min(deadline - now));
-            nap = (nap * 2).min(Duration::from_millis(20));
-        }
-    }
 }
 
 impl<S: Service> Transport for IpcTransport<S> {
@@ -947,7 +1161,7 @@ impl<S: Service> Transport for IpcTransport<S> {
 
     fn send_hot(&mut self, to: Peer, frame: &HotFrame) -> Result<(), TransportError> {
         let waited = self.send_timeout;
-        self.send_with(to, |ob, header| {
+        self.send_with(to, 0, |ob, header| {
             let mut sample = ob.hot.loan_uninit().map_err(|e| TransportError::Send {
                 to,
                 reason: format!("loan failed: {e:?}"),
@@ -957,7 +1171,9 @@ impl<S: Service> Transport for IpcTransport<S> {
                 .write_payload(*frame)
                 .send()
                 .map_err(|e| Self::map_send_err(to, waited, e))
-        })
+        })?;
+        self.probe_once(to);
+        Ok(())
     }
 
     fn send_ctrl(&mut self, to: Peer, bytes: &[u8]) -> Result<(), TransportError> {
@@ -968,21 +1184,9 @@ impl<S: Service> Transport for IpcTransport<S> {
                 max,
             });
         }
-        let waited = self.send_timeout;
-        self.send_with(to, |ob, header| {
-            let mut sample =
-                ob.ctrl
-                    .loan_slice_uninit(bytes.len())
-                    .map_err(|e| TransportError::Send {
-                        to,
-                        reason: format!("loan of {} bytes failed: {e:?}", bytes.len()),
-                    })?;
-            *sample.user_header_mut() = header;
-            sample
-                .write_from_slice(bytes)
-                .send()
-                .map_err(|e| Self::map_send_err(to, waited, e))
-        })
+        self.send_ctrl_flagged(to, 0, bytes)?;
+        self.probe_once(to);
+        Ok(())
     }
 
     fn try_recv(&mut self) -> Result<Option<Incoming>, TransportError> {
@@ -1002,19 +1206,19 @@ impl<S: Service> Transport for IpcTransport<S> {
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError> {
-        let start = Instant::now();
+        let deadline = deadline_after(timeout);
         loop {
             // Events first, then the subscribers: a message arriving after the
             // drain leaves a pending event, so the wait below returns at once.
             if let Some(m) = self.try_recv()? {
                 return Ok(Some(m));
             }
-            let remaining = timeout.saturating_sub(start.elapsed());
+            let remaining = remaining(deadline);
             if remaining.is_zero() {
                 return Ok(None);
             }
-            let handle_signals = self.node.signal_handling_mode()
-                == SignalHandlingMode::HandleTerminationRequests;
+            let handle_signals =
+                self.node.signal_handling_mode() == SignalHandlingMode::HandleTerminationRequests;
             let slice = if handle_signals {
                 // The signal may hit another thread and not interrupt this
                 // wait: look at the termination flag at least this often.
@@ -1029,6 +1233,25 @@ impl<S: Service> Transport for IpcTransport<S> {
             if handle_signals {
                 self.check_termination()?;
             }
+        }
+    }
+
+    /// Polls the peer's services' dynamic configs (subscribers and listener
+    /// present) every 0.5–20 ms.
+    fn wait_connected(&mut self, to: Peer, timeout: Duration) -> Result<bool, TransportError> {
+        self.layout.check_route(self.me, to)?;
+        let deadline = deadline_after(timeout);
+        let mut nap = Duration::from_micros(500);
+        loop {
+            if self.peer_connected(to)? {
+                return Ok(true);
+            }
+            let left = remaining(deadline);
+            if left.is_zero() {
+                return Ok(false);
+            }
+            std::thread::sleep(nap.min(left));
+            nap = (nap * 2).min(Duration::from_millis(20));
         }
     }
 }
@@ -1047,13 +1270,13 @@ impl<S: Service> StateBroadcast for IpcTransport<S> {
             peer: me,
             op: "publish_state",
         })?;
-        let sample = st
-            .publisher
-            .loan_slice_uninit(bytes.len())
-            .map_err(|e| TransportError::Send {
-                to: me,
-                reason: format!("state loan of {} bytes failed: {e:?}", bytes.len()),
-            })?;
+        let sample =
+            st.publisher
+                .loan_slice_uninit(bytes.len())
+                .map_err(|e| TransportError::Send {
+                    to: me,
+                    reason: format!("state loan of {} bytes failed: {e:?}", bytes.len()),
+                })?;
         let sample = sample.write_from_slice(bytes);
         let n = sample.send().map_err(|e| TransportError::Send {
             to: me,
@@ -1094,12 +1317,16 @@ impl<S: Service> std::fmt::Debug for StateWatcher<S> {
 
 impl<S: Service> StateWatcher<S> {
     /// Opens a watcher; its node is called `watcher-<tag>`.
-    pub fn open(layout: &SwarmLayout, tag: &str, options: &IpcOptions) -> Result<Self, TransportError> {
+    pub fn open(
+        layout: &SwarmLayout,
+        tag: &str,
+        options: &IpcOptions,
+    ) -> Result<Self, TransportError> {
         layout.validate()?;
         let config = run_config(layout, options)?;
         {
             let node = create_node::<S>(&format!("watcher-{tag}"), &config, options)?;
-            let deadline = Instant::now() + options.open_timeout;
+            let deadline = open_deadline(options);
             let (service, wake) = open_state_services(&node, deadline)?;
             let listener = wake
                 .listener_builder()
@@ -1133,7 +1360,7 @@ impl<S: Service> StateObserver for StateWatcher<S> {
     }
 
     fn next(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
-        let start = Instant::now();
+        let deadline = deadline_after(timeout);
         loop {
             match self.listener.try_wait(|_| {}) {
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
@@ -1142,7 +1369,7 @@ impl<S: Service> StateObserver for StateWatcher<S> {
             if let Some(s) = self.try_next()? {
                 return Ok(Some(s));
             }
-            let remaining = timeout.saturating_sub(start.elapsed());
+            let remaining = remaining(deadline);
             if remaining.is_zero() {
                 return Ok(None);
             }
@@ -1202,7 +1429,7 @@ fn node_info(details: &Option<iceoryx2::node::NodeDetails>, state: NodeLiveness)
     match details {
         Some(d) => NodeInfo {
             name: d.name().as_str().to_string(),
-            pid: Some(d.process_id().value() as i32),
+            pid: Some(d.process_id().value()),
             state,
         },
         None => NodeInfo {
@@ -1266,12 +1493,18 @@ pub fn cleanup_dead_nodes(layout: &SwarmLayout) -> Result<CleanupReport, Transpo
     Ok(report)
 }
 
-/// Directories where iceoryx2 keeps the files of a run: the config's root
-/// path (`/tmp/iceoryx2/`) and the POSIX shared-memory directory (`/dev/shm`).
+/// Directories where iceoryx2 keeps the files of a run: the POSIX
+/// shared-memory directory `/dev/shm` and the config's root path (on Linux
+/// [`IPC_ROOT`], itself below `/dev/shm`).
 pub fn resource_dirs(layout: &SwarmLayout) -> Result<Vec<PathBuf>, TransportError> {
     let config = run_config(layout, &IpcOptions::default())?;
     let root = PathBuf::from(config.global.root_path().to_string());
-    Ok(vec![root, PathBuf::from("/dev/shm")])
+    let shm = PathBuf::from("/dev/shm");
+    Ok(if root.starts_with(&shm) {
+        vec![shm]
+    } else {
+        vec![shm, root]
+    })
 }
 
 /// Every file or directory (below [`resource_dirs`]) belonging to the run,
@@ -1285,7 +1518,11 @@ pub fn run_resources(layout: &SwarmLayout) -> Result<Vec<PathBuf>, TransportErro
     Ok(out)
 }
 
-fn collect_prefixed(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) -> Result<(), TransportError> {
+fn collect_prefixed(
+    dir: &Path,
+    prefix: &str,
+    out: &mut Vec<PathBuf>,
+) -> Result<(), TransportError> {
     let entries = match std::fs::read_dir(dir) {
         Ok(e) => e,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
@@ -1399,6 +1636,50 @@ mod tests {
     }
 
     #[test]
+    fn run_prefixes() {
+        assert_eq!(run_prefix("abc-1"), "rl-abc-1_");
+        let long = "x".repeat(300);
+        for id in [
+            long.as_str(),
+            "a_b",
+            "a/b c",
+            "ünïcode",
+            "swarm-24103-18f077388ae1791d-0",
+        ] {
+            let p = run_prefix(id);
+            assert!(p.len() <= 33, "{p}");
+            assert!(p.starts_with("rl-") && p.ends_with('_'));
+            assert!(!p[..p.len() - 1].contains('_'), "{p}");
+            assert!(FileName::new(p.as_bytes()).is_ok(), "{p}");
+        }
+        // different ids that sanitize alike still differ
+        assert_ne!(run_prefix("a_b"), run_prefix("a-b"));
+        assert_ne!(run_prefix("a_b"), run_prefix("a/b"));
+    }
+
+    #[test]
+    fn long_run_ids_work() {
+        // the longest prefix must still give valid event socket paths
+        let l = SwarmLayout::new(
+            format!(
+                "{}-{}",
+                "long-run-id/".repeat(20),
+                unique_run_id("ipc-long")
+            ),
+            1,
+            64,
+        );
+        let _cleanup_l = Cleanup(l.clone());
+        let mut world = open(&l, Peer::World);
+        let mut agent = open(&l, Peer::Agent(0));
+        agent.send_ctrl(Peer::World, b"hi").unwrap();
+        assert_eq!(
+            world.recv(Duration::from_secs(1)).unwrap(),
+            Some(Incoming::Ctrl(b"hi".to_vec()))
+        );
+    }
+
+    #[test]
     fn ipc_round_trip_same_thread() {
         let l = layout("ipc-rt", 2, 64 * 1024);
         let _cleanup_l = Cleanup(l.clone());
@@ -1417,7 +1698,10 @@ mod tests {
         );
         // empty control message
         world.send_ctrl(Peer::Agent(1), b"").unwrap();
-        assert_eq!(agent.recv(Duration::from_secs(2)).unwrap(), Some(Incoming::Ctrl(vec![])));
+        assert_eq!(
+            agent.recv(Duration::MAX).unwrap(),
+            Some(Incoming::Ctrl(vec![]))
+        );
 
         // near and at the limit (the sample grows past its initial 4 KiB)
         for len in [5000, l.max_ctrl_bytes - 1, l.max_ctrl_bytes] {
@@ -1495,7 +1779,13 @@ mod tests {
             for _ in 0..1000 {
                 match agent.recv(Duration::from_secs(5)).unwrap() {
                     Some(Incoming::Hot(f)) => agent
-                        .send_hot(Peer::World, &HotFrame { step: f.step + 1, ..f })
+                        .send_hot(
+                            Peer::World,
+                            &HotFrame {
+                                step: f.step + 1,
+                                ..f
+                            },
+                        )
                         .unwrap(),
                     other => panic!("agent got {other:?}"),
                 }
@@ -1507,12 +1797,17 @@ mod tests {
         });
         let mut world = open(&l, Peer::World);
         ready_rx.recv().unwrap();
-        assert!(world.wait_connected(Peer::Agent(0), Duration::from_secs(5)).unwrap());
+        assert!(world
+            .wait_connected(Peer::Agent(0), Duration::from_secs(5))
+            .unwrap());
         for i in 0..1000 {
             world.send_hot(Peer::Agent(0), &frame(i * 2)).unwrap();
             assert_eq!(
                 world.recv(Duration::from_secs(5)).unwrap(),
-                Some(Incoming::Hot(HotFrame { step: i * 2 + 1, ..frame(i * 2) }))
+                Some(Incoming::Hot(HotFrame {
+                    step: i * 2 + 1,
+                    ..frame(i * 2)
+                }))
             );
         }
         world.send_ctrl(Peer::Agent(0), b"bye").unwrap();
@@ -1542,16 +1837,49 @@ mod tests {
     }
 
     #[test]
+    fn message_sent_right_before_exit_is_not_lost() {
+        // Without the close-time confirmation the sample of a publisher that
+        // is dropped before the receiver connected to it vanishes.
+        for _ in 0..20 {
+            let l = layout("ipc-exit", 1, 128);
+            let _cleanup_l = Cleanup(l.clone());
+            let mut world = open(&l, Peer::World);
+            let l2 = l.clone();
+            let t = std::thread::spawn(move || {
+                let mut agent = open(&l2, Peer::Agent(0));
+                agent.send_ctrl(Peer::World, b"last words").unwrap();
+                agent.send_hot(Peer::World, &frame(9)).unwrap();
+            });
+            assert_eq!(
+                world.recv(Duration::from_secs(5)).unwrap(),
+                Some(Incoming::Ctrl(b"last words".to_vec()))
+            );
+            assert_eq!(
+                world.recv(Duration::from_secs(5)).unwrap(),
+                Some(Incoming::Hot(frame(9)))
+            );
+            t.join().unwrap();
+        }
+    }
+
+    #[test]
     fn recv_times_out() {
         let l = layout("ipc-timeout", 1, 128);
         let _cleanup_l = Cleanup(l.clone());
         let mut world = open(&l, Peer::World);
-        for timeout in [Duration::ZERO, Duration::from_millis(30), Duration::from_millis(250)] {
+        for timeout in [
+            Duration::ZERO,
+            Duration::from_millis(30),
+            Duration::from_millis(250),
+        ] {
             let t0 = Instant::now();
             assert_eq!(world.recv(timeout).unwrap(), None);
             let took = t0.elapsed();
             assert!(took >= timeout, "{took:?} < {timeout:?}");
-            assert!(took < timeout + Duration::from_millis(100), "{took:?} for {timeout:?}");
+            assert!(
+                took < timeout + Duration::from_millis(100),
+                "{took:?} for {timeout:?}"
+            );
         }
     }
 
@@ -1578,7 +1906,9 @@ mod tests {
         assert!(!world.peer_alive(Peer::Agent(0)).unwrap());
         assert!(matches!(
             world.send_ctrl(Peer::Agent(0), b"x"),
-            Err(TransportError::PeerGone { peer: Peer::Agent(0) })
+            Err(TransportError::PeerGone {
+                peer: Peer::Agent(0)
+            })
         ));
     }
 
@@ -1606,7 +1936,16 @@ mod tests {
             }
             let t0 = Instant::now();
             let err = agent.send_hot(Peer::World, &frame(999)).unwrap_err();
-            assert!(matches!(err, TransportError::ReceiverFull { to: Peer::World, .. }), "{err}");
+            assert!(
+                matches!(
+                    err,
+                    TransportError::ReceiverFull {
+                        to: Peer::World,
+                        ..
+                    }
+                ),
+                "{err}"
+            );
             assert!(t0.elapsed() >= Duration::from_millis(50));
             // control has its own buffer
             agent.send_ctrl(Peer::World, b"still room").unwrap();
@@ -1618,7 +1957,10 @@ mod tests {
             assert_eq!(got.last(), Some(&Incoming::Ctrl(b"still room".to_vec())));
             // room again
             agent.send_hot(Peer::World, &frame(1000)).unwrap();
-            assert_eq!(world.recv(Duration::from_secs(1)).unwrap(), Some(Incoming::Hot(frame(1000))));
+            assert_eq!(
+                world.recv(Duration::from_secs(1)).unwrap(),
+                Some(Incoming::Hot(frame(1000)))
+            );
         }
     }
 
@@ -1637,7 +1979,10 @@ mod tests {
         ));
         let mut world_a = open(&a, Peer::World);
         agent_a.send_hot(Peer::World, &frame(2)).unwrap();
-        assert_eq!(world_a.recv(Duration::from_secs(1)).unwrap(), Some(Incoming::Hot(frame(2))));
+        assert_eq!(
+            world_a.recv(Duration::from_secs(1)).unwrap(),
+            Some(Incoming::Hot(frame(2)))
+        );
         assert_eq!(world_b.recv(Duration::from_millis(50)).unwrap(), None);
         let names = |l: &SwarmLayout| {
             let mut v: Vec<String> = list_nodes(l).unwrap().into_iter().map(|n| n.name).collect();
@@ -1657,7 +2002,10 @@ mod tests {
         let mut agent = open(&l, Peer::Agent(0));
         // nobody is watching: fine
         world.publish_state(b"s0").unwrap();
-        assert!(matches!(agent.publish_state(b"x"), Err(TransportError::WrongRole { .. })));
+        assert!(matches!(
+            agent.publish_state(b"x"),
+            Err(TransportError::WrongRole { .. })
+        ));
         assert!(matches!(
             world.publish_state(&[0; 1025]),
             Err(TransportError::MessageTooLarge { .. })
@@ -1666,7 +2014,10 @@ mod tests {
         // the world hands out history while it polls its inbox
         assert_eq!(world.try_recv().unwrap(), None);
         // history: the newest state published before the watcher opened
-        assert_eq!(w1.next(Duration::from_secs(1)).unwrap(), Some(b"s0".to_vec()));
+        assert_eq!(
+            w1.next(Duration::from_secs(1)).unwrap(),
+            Some(b"s0".to_vec())
+        );
         let mut w2 = StateWatcher::<ipc::Service>::open(&l, "2", &IpcOptions::default()).unwrap();
         assert_eq!(world.recv(Duration::from_millis(1)).unwrap(), None);
         assert_eq!(w2.latest().unwrap(), Some(b"s0".to_vec()));
@@ -1695,7 +2046,8 @@ mod tests {
             let mut coord = open(&l, Peer::Coordinator);
             let mut a0 = open(&l, Peer::Agent(0));
             let _a1 = open(&l, Peer::Agent(1));
-            let mut w = StateWatcher::<ipc::Service>::open(&l, "x", &IpcOptions::default()).unwrap();
+            let mut w =
+                StateWatcher::<ipc::Service>::open(&l, "x", &IpcOptions::default()).unwrap();
             a0.send_ctrl(Peer::World, &[1; 8000]).unwrap();
             coord.send_hot(Peer::Agent(0), &frame(1)).unwrap();
             world.publish_state(b"state").unwrap();
@@ -1703,9 +2055,22 @@ mod tests {
             assert!(a0.recv(Duration::from_secs(1)).unwrap().is_some());
             assert!(w.next(Duration::from_secs(1)).unwrap().is_some());
             let during = run_resources(&l).unwrap();
-            assert!(during.iter().any(|p| p.starts_with("/dev/shm")), "{during:?}");
-            assert!(during.iter().any(|p| p.starts_with("/tmp/iceoryx2")), "{during:?}");
-            assert!(matches!(remove_run_resources(&l), Err(TransportError::RunActive { .. })));
+            let root = run_config(&l, &IpcOptions::default())
+                .unwrap()
+                .global
+                .root_path()
+                .to_string();
+            assert!(during
+                .iter()
+                .any(|p| p.parent() == Some(Path::new("/dev/shm"))));
+            assert!(
+                during.iter().any(|p| p.starts_with(&root)),
+                "nothing below {root}"
+            );
+            assert!(matches!(
+                remove_run_resources(&l),
+                Err(TransportError::RunActive { .. })
+            ));
         }
         assert_only_global_mgmt_left(&l);
     }
@@ -1717,12 +2082,17 @@ mod tests {
     fn assert_only_global_mgmt_left(l: &SwarmLayout) {
         let left = run_resources(l).unwrap();
         assert!(
-            left.iter().all(|p| p.to_string_lossy().ends_with(".global_mgmt")) && left.len() <= 1,
+            left.iter()
+                .all(|p| p.to_string_lossy().ends_with(".global_mgmt"))
+                && left.len() <= 1,
             "left behind: {left:?}"
         );
         assert_eq!(remove_run_resources(l).unwrap(), left.len());
         let left = run_resources(l).unwrap();
-        assert!(left.is_empty(), "left behind after remove_run_resources: {left:?}");
+        assert!(
+            left.is_empty(),
+            "left behind after remove_run_resources: {left:?}"
+        );
     }
 
     /// Handler address of `sig` (first word of `struct sigaction` on Linux).
@@ -1758,13 +2128,16 @@ mod tests {
 
     const CHILD_ENV: &str = "RLSWARM_IPC_TEST_CHILD_RUN";
     const CHILD_MODE_ENV: &str = "RLSWARM_IPC_TEST_CHILD_MODE";
+    const CHILD_BURST_ENV: &str = "RLSWARM_IPC_TEST_CHILD_BURST";
 
     /// Not a test on its own: the child process of the tests below. Opens
     /// agent 0, says "up", then blocks in recv until killed or terminated.
     #[test]
     #[ignore]
     fn child_agent() {
-        let Ok(run) = std::env::var(CHILD_ENV) else { return };
+        let Ok(run) = std::env::var(CHILD_ENV) else {
+            return;
+        };
         let handle = std::env::var(CHILD_MODE_ENV).is_ok_and(|m| m == "handle-signals");
         let opts = IpcOptions {
             signal_handling: if handle {
@@ -1774,6 +2147,32 @@ mod tests {
             },
             ..IpcOptions::default()
         };
+        if let Ok(spec) = std::env::var(CHILD_BURST_ENV) {
+            // concurrent start-up: "<index>/<agents>"
+            let (i, n) = spec.split_once('/').unwrap();
+            let (i, n): (u32, u32) = (i.parse().unwrap(), n.parse().unwrap());
+            let l = SwarmLayout::new(run, n, 4096);
+            let mut agent = IpcTransport::<ipc::Service>::open(&l, Peer::Agent(i), &opts).unwrap();
+            for to in [Peer::World, Peer::Coordinator] {
+                assert!(agent.wait_connected(to, Duration::from_secs(30)).unwrap());
+                agent.send_ctrl(to, &i.to_le_bytes()).unwrap();
+            }
+            // wait for the world's go, answer with a hot frame
+            match agent.recv(Duration::from_secs(30)).unwrap() {
+                Some(Incoming::Ctrl(b)) if b == b"go" => {}
+                other => panic!("agent {i}: {other:?}"),
+            }
+            agent
+                .send_hot(
+                    Peer::World,
+                    &HotFrame {
+                        module: i,
+                        ..HotFrame::default()
+                    },
+                )
+                .unwrap();
+            return;
+        }
         let l = SwarmLayout::new(run, 1, 4096);
         let mut agent = IpcTransport::<ipc::Service>::open(&l, Peer::Agent(0), &opts).unwrap();
         agent.send_ctrl(Peer::World, b"up").unwrap();
@@ -1818,13 +2217,76 @@ mod tests {
     fn spawn_child(l: &SwarmLayout, mode: &str) -> Child {
         Child(
             std::process::Command::new(std::env::current_exe().unwrap())
-                .args(["--ignored", "--exact", "transport::ipc::tests::child_agent", "--nocapture"])
+                .args([
+                    "--ignored",
+                    "--exact",
+                    "transport::ipc::tests::child_agent",
+                    "--nocapture",
+                ])
                 .env(CHILD_ENV, &l.run_id)
                 .env(CHILD_MODE_ENV, mode)
                 .stdout(std::process::Stdio::null())
                 .spawn()
                 .unwrap(),
         )
+    }
+
+    #[test]
+    fn many_processes_start_at_once() {
+        const N: u32 = 12;
+        let l = layout("ipc-burst", N, 4096);
+        let _cleanup_l = Cleanup(l.clone());
+        // all agents, the world and the coordinator open at the same time
+        let children: Vec<Child> = (0..N)
+            .map(|i| {
+                Child(
+                    std::process::Command::new(std::env::current_exe().unwrap())
+                        .args(["--ignored", "--exact", "transport::ipc::tests::child_agent"])
+                        .env(CHILD_ENV, &l.run_id)
+                        .env(CHILD_BURST_ENV, format!("{i}/{N}"))
+                        .stdout(std::process::Stdio::null())
+                        .spawn()
+                        .unwrap(),
+                )
+            })
+            .collect();
+        let lc = l.clone();
+        let coordinator = std::thread::spawn(move || {
+            let mut c = open(&lc, Peer::Coordinator);
+            let mut seen = std::collections::BTreeSet::new();
+            while seen.len() < N as usize {
+                match c.recv(Duration::from_secs(30)).unwrap() {
+                    Some(Incoming::Ctrl(b)) => {
+                        seen.insert(u32::from_le_bytes(b[..4].try_into().unwrap()))
+                    }
+                    other => panic!("coordinator got {other:?}, has {seen:?}"),
+                };
+            }
+            seen.len()
+        });
+        let mut world = open(&l, Peer::World);
+        let mut ups = 0;
+        while ups < N {
+            match world.recv(Duration::from_secs(30)).unwrap() {
+                Some(Incoming::Ctrl(_)) => ups += 1,
+                other => panic!("world: {other:?}"),
+            }
+        }
+        for i in 0..N {
+            world.send_ctrl(Peer::Agent(i), b"go").unwrap();
+        }
+        let mut modules = std::collections::BTreeSet::new();
+        while modules.len() < N as usize {
+            match world.recv(Duration::from_secs(30)).unwrap() {
+                Some(Incoming::Hot(f)) => modules.insert(f.module),
+                other => panic!("world: {other:?}"),
+            };
+        }
+        assert_eq!(coordinator.join().unwrap(), N as usize);
+        for mut c in children {
+            assert!(c.wait().unwrap().success());
+        }
+        assert!(dead_nodes(&l).unwrap().is_empty());
     }
 
     fn send_signal(child: &Child, sig: &str) {
@@ -1844,7 +2306,10 @@ mod tests {
         let mut world = open(&l, Peer::World);
         // HandleTerminationRequests: recv reports the request, the child exits cleanly
         let mut child = spawn_child(&l, "handle-signals");
-        assert_eq!(world.recv(Duration::from_secs(30)).unwrap(), Some(Incoming::Ctrl(b"up".to_vec())));
+        assert_eq!(
+            world.recv(Duration::from_secs(30)).unwrap(),
+            Some(Incoming::Ctrl(b"up".to_vec()))
+        );
         send_signal(&child, "-TERM");
         assert_eq!(
             world.recv(Duration::from_secs(10)).unwrap(),
@@ -1853,7 +2318,10 @@ mod tests {
         assert!(child.wait().unwrap().success());
         // Disabled (default): SIGTERM terminates the process as usual
         let mut child = spawn_child(&l, "default");
-        assert_eq!(world.recv(Duration::from_secs(30)).unwrap(), Some(Incoming::Ctrl(b"up".to_vec())));
+        assert_eq!(
+            world.recv(Duration::from_secs(30)).unwrap(),
+            Some(Incoming::Ctrl(b"up".to_vec()))
+        );
         send_signal(&child, "-TERM");
         assert_eq!(child.wait().unwrap().signal(), Some(15));
         assert_eq!(cleanup_dead_nodes(&l).unwrap().cleaned, 1);
@@ -1878,7 +2346,13 @@ mod tests {
         assert_eq!(dead.len(), 1, "{dead:?}");
         assert_eq!(dead[0].name, "agent-0");
         let report = cleanup_dead_nodes(&l).unwrap();
-        assert_eq!(report, CleanupReport { cleaned: 1, failed: 0 });
+        assert_eq!(
+            report,
+            CleanupReport {
+                cleaned: 1,
+                failed: 0
+            }
+        );
         assert!(dead_nodes(&l).unwrap().is_empty());
         // the dead agent's subscriber is gone: the world sees it
         assert!(matches!(

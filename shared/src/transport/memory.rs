@@ -13,11 +13,11 @@ use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, Weak};
 use std::time::{Duration, Instant};
 
-use super::{
-    HotFrame, Incoming, Peer, StateBroadcast, StateObserver, SwarmLayout, Transport,
-    TransportError,
-};
 use super::ipc::{ctrl_buffer_size, hot_buffer_size, STATE_BUFFER_SIZE};
+use super::{
+    deadline_after, remaining, HotFrame, Incoming, Peer, StateBroadcast, StateObserver,
+    SwarmLayout, Transport, TransportError,
+};
 
 /// Default bound on how long a send waits for room in a full inbox.
 pub const DEFAULT_SEND_TIMEOUT: Duration = Duration::from_secs(1);
@@ -264,7 +264,7 @@ impl Transport for MemoryTransport {
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError> {
         let mb = self.mailbox(self.me)?;
-        let deadline = Instant::now() + timeout;
+        let deadline = deadline_after(timeout);
         let mut st = lock(&mb.state);
         loop {
             if let Some(m) = Self::pop(&mut st) {
@@ -272,15 +272,31 @@ impl Transport for MemoryTransport {
                 mb.taken.notify_all();
                 return Ok(Some(m));
             }
-            let now = Instant::now();
-            if now >= deadline {
+            let left = remaining(deadline);
+            if left.is_zero() {
                 return Ok(None);
             }
             st = mb
                 .arrived
-                .wait_timeout(st, deadline - now)
+                .wait_timeout(st, left)
                 .unwrap_or_else(|p| p.into_inner())
                 .0;
+        }
+    }
+
+    fn wait_connected(&mut self, to: Peer, timeout: Duration) -> Result<bool, TransportError> {
+        self.hub.inner.layout.check_route(self.me, to)?;
+        let mb = self.mailbox(to)?;
+        let deadline = deadline_after(timeout);
+        loop {
+            if lock(&mb.state).open {
+                return Ok(true);
+            }
+            let left = remaining(deadline);
+            if left.is_zero() {
+                return Ok(false);
+            }
+            std::thread::sleep(left.min(Duration::from_millis(2)));
         }
     }
 }
@@ -344,20 +360,20 @@ impl StateObserver for MemoryStateWatcher {
     }
 
     fn next(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
-        let deadline = Instant::now() + timeout;
+        let deadline = deadline_after(timeout);
         let mut q = lock(&self.queue.queue);
         loop {
             if let Some(s) = q.pop_front() {
                 return Ok(Some(s));
             }
-            let now = Instant::now();
-            if now >= deadline {
+            let left = remaining(deadline);
+            if left.is_zero() {
                 return Ok(None);
             }
             q = self
                 .queue
                 .arrived
-                .wait_timeout(q, deadline - now)
+                .wait_timeout(q, left)
                 .unwrap_or_else(|p| p.into_inner())
                 .0;
         }
@@ -392,7 +408,13 @@ mod tests {
             for _ in 0..100 {
                 match agent.recv(Duration::from_secs(5)).unwrap() {
                     Some(Incoming::Hot(f)) => agent
-                        .send_hot(Peer::World, &HotFrame { step: f.step + 1, ..f })
+                        .send_hot(
+                            Peer::World,
+                            &HotFrame {
+                                step: f.step + 1,
+                                ..f
+                            },
+                        )
                         .unwrap(),
                     other => panic!("unexpected {other:?}"),
                 }
@@ -427,7 +449,11 @@ mod tests {
         let layout = SwarmLayout::new("mem-limits", 1, 16);
         let hub = MemoryHub::with_send_timeout(&layout, Duration::from_millis(50)).unwrap();
         let mut agent = hub.endpoint(Peer::Agent(0)).unwrap();
+        assert!(!agent
+            .wait_connected(Peer::World, Duration::from_millis(10))
+            .unwrap());
         let mut world = hub.endpoint(Peer::World).unwrap();
+        assert!(agent.wait_connected(Peer::World, Duration::MAX).unwrap());
         assert!(hub.endpoint(Peer::World).is_err());
         assert!(matches!(
             agent.send_ctrl(Peer::World, &[0; 17]),

@@ -252,6 +252,27 @@ pub trait Transport {
     /// Blocks without spinning until a message arrives or the timeout passes;
     /// `Ok(None)` on timeout.
     fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError>;
+    /// Waits (polling every few ms, at most `timeout`) until `to` has opened
+    /// its endpoint; `Ok(false)` on timeout. For start-up: a send to a peer
+    /// that has not opened yet fails with [`TransportError::NotConnected`].
+    fn wait_connected(&mut self, to: Peer, timeout: Duration) -> Result<bool, TransportError>;
+}
+
+/// `now + timeout`, or `None` ("forever") if that is not representable.
+pub(crate) fn deadline_after(timeout: Duration) -> Option<std::time::Instant> {
+    std::time::Instant::now().checked_add(timeout)
+}
+
+/// Time left until `deadline` (`None` = forever), capped at one hour per
+/// wait so OS timeouts never overflow.
+pub(crate) fn remaining(deadline: Option<std::time::Instant>) -> Duration {
+    const MAX_WAIT: Duration = Duration::from_secs(3600);
+    match deadline {
+        Some(d) => d
+            .saturating_duration_since(std::time::Instant::now())
+            .min(MAX_WAIT),
+        None => MAX_WAIT,
+    }
 }
 
 /// The world's side of the lattice-state broadcast.
@@ -291,13 +312,21 @@ mod tests {
         );
         assert_eq!(
             l.destinations(Peer::World),
-            vec![Peer::Coordinator, Peer::Agent(0), Peer::Agent(1), Peer::Agent(2)]
+            vec![
+                Peer::Coordinator,
+                Peer::Agent(0),
+                Peer::Agent(1),
+                Peer::Agent(2)
+            ]
         );
         assert_eq!(
             l.destinations(Peer::Coordinator),
             vec![Peer::World, Peer::Agent(0), Peer::Agent(1), Peer::Agent(2)]
         );
-        assert_eq!(l.senders_to(Peer::Agent(0)), vec![Peer::World, Peer::Coordinator]);
+        assert_eq!(
+            l.senders_to(Peer::Agent(0)),
+            vec![Peer::World, Peer::Coordinator]
+        );
         assert_eq!(l.senders_to(Peer::World).len(), 4);
         assert!(matches!(
             l.check_route(Peer::Agent(0), Peer::Agent(1)),
