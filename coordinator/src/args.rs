@@ -208,11 +208,28 @@ pub fn default_stage_sizes(target: u32) -> Vec<u32> {
 /// IGAPS's default stage rule (see docs/MODEL.md, "IGAPS stages").
 pub fn default_igaps(episodes: u32, sizes: Vec<u32>) -> IgapsSchedule {
     let stages = sizes.len() as u32;
+    let max_stage = (episodes / stages.max(1)).max(1);
     IgapsSchedule {
         sizes,
-        max_stage_episodes: (episodes / stages.max(1)).max(1),
-        min_stage_episodes: 100.min(episodes),
+        max_stage_episodes: max_stage,
+        min_stage_episodes: 100.min(max_stage),
         plateau_window: 100,
         plateau_tolerance: 0.05,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_igaps_schedule_is_valid_for_many_stages() {
+        for (episodes, target) in [(2000, 70), (50, 20), (1, 6), (10_000, 6)] {
+            let s = default_igaps(episodes, default_stage_sizes(target));
+            assert!(s.min_stage_episodes <= s.max_stage_episodes, "{episodes} {target}: {s:?}");
+            let mut c = RunConfig::default();
+            c.igaps = Some(s);
+            c.validate().expect("valid");
+        }
     }
 }

@@ -57,7 +57,7 @@ impl Driver {
     fn next(&mut self, what: &str) -> Result<Up> {
         let started = Instant::now();
         loop {
-            while let Ok(ev) = self.sup.events.try_recv() {
+            if let Ok(ev) = self.sup.events.try_recv() {
                 match ev {
                     Event::Interrupted => {
                         self.interrupted = true;
@@ -155,30 +155,32 @@ impl Driver {
             modules: self.n,
             beta,
         })?;
-        let done = loop {
-            match self.next("the world to finish the episode")? {
-                Up::World(d @ WorldToCoordinator::EpisodeDone { .. }) => break d,
-                Up::World(WorldToCoordinator::Problem { message }) => {
-                    bail!("world-server: {message}")
-                }
-                Up::World(m) => bail!("unexpected message from the world-server: {m:?}"),
-                Up::Agent(AgentToCoordinator::Problem { module, message }) => {
-                    bail!("agent {module}: {message}")
-                }
-                Up::Agent(m) => bail!("unexpected message from an agent mid-episode: {m:?}"),
+        let (episode, modules, sum_x_start, sum_x_end, moves, failed, requests) = match self
+            .next("the world to finish the episode")?
+        {
+            Up::World(WorldToCoordinator::EpisodeDone {
+                episode,
+                modules,
+                sum_x_start,
+                sum_x_end,
+                moves,
+                failed,
+                requests,
+            }) => (
+                episode,
+                modules,
+                sum_x_start,
+                sum_x_end,
+                moves,
+                failed,
+                requests,
+            ),
+            Up::World(WorldToCoordinator::Problem { message }) => bail!("world-server: {message}"),
+            Up::World(m) => bail!("unexpected message from the world-server: {m:?}"),
+            Up::Agent(AgentToCoordinator::Problem { module, message }) => {
+                bail!("agent {module}: {message}")
             }
-        };
-        let WorldToCoordinator::EpisodeDone {
-            episode,
-            modules,
-            sum_x_start,
-            sum_x_end,
-            moves,
-            failed,
-            requests,
-        } = done
-        else {
-            unreachable!("matched above")
+            Up::Agent(m) => bail!("unexpected message from an agent mid-episode: {m:?}"),
         };
         if episode != e {
             bail!("the world-server finished episode {episode}, expected {e}");
