@@ -81,7 +81,7 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
             let f = shared::policy_file::PolicyFile::load(p)?;
             f.expect_shape(
                 cfg.observation,
-                shared::Action::COUNT as u16,
+                cfg.actions.count() as u16,
                 &p.display().to_string(),
             )?;
             crate::AnyPolicy::from_file(&f, &p.display().to_string())?
@@ -211,7 +211,7 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                         counts,
                     } => {
                         let c = from_wire(counts);
-                        if let Err(why) = c.validate(observations, shared::Action::COUNT) {
+                        if let Err(why) = c.validate(observations, cfg.actions.count()) {
                             bail!("pooled counters of episode {e} refused: {why}");
                         }
                         if cfg.algorithm != shared::config::Algorithm::Handcoded {
@@ -273,10 +273,13 @@ fn run_async_episode(
 ) -> Result<u64> {
     let spec = cfg.async_clocks();
     let mut moved = 0;
+    let mut hold = 1;
     for seq in 0..steps {
         if spec.period > 0.0 {
+            // The previous action's hold (HOLD2, HOLD4) stretches the wait.
             let jitter = 1.0 + spec.jitter * (2.0 * shared::rng::unit(clock) - 1.0);
-            std::thread::sleep(Duration::from_secs_f64(spec.period * jitter / 1000.0));
+            let wait = spec.period * jitter * f64::from(hold) / 1000.0;
+            std::thread::sleep(Duration::from_secs_f64(wait));
         }
         t.send_hot(
             Peer::World,
@@ -306,6 +309,7 @@ fn run_async_episode(
             bail!("observation {observation} out of range");
         }
         let a = learner.act(observation, rng);
+        hold = cfg.actions.hold(a);
         t.send_hot(
             Peer::World,
             &AgentToWorld::ActAsync {

@@ -9,6 +9,12 @@
 //! - `moore3-288`: for 3-state observations with obstacles: the 8 side and corner masks,
 //!   each all empty, all module, or all solid (module or obstacle), plus each of the 8 cells
 //!   holding an obstacle: 32 patterns x 9 actions.
+//! - `vonneumann-220`: the seeds' asynchronous policy, "2^4 observations, 11 actions, only
+//!   220 features", reconstructed: 20 patterns x the 11 actions of the asynchronous set
+//!   (`ActionSet::Async11`). The patterns are the 16 exact von Neumann observations (one
+//!   indicator each, so the set can express any table policy) plus the 4 single face
+//!   neighbours "N is a module", "E is a module", ... (shared across observations, so what
+//!   is learned about one neighbour generalises).
 //! - `indicators-<model>`: one feature per (observation, action): LLGAPS with it is GAPS.
 
 use shared::observation::{decode, Seen};
@@ -66,18 +72,26 @@ impl FeatureSet {
         actions: usize,
         patterns: &[Pattern],
     ) -> FeatureSet {
+        FeatureSet::from_predicate(name, observation, actions, patterns.len(), |o, k| {
+            patterns[k].matches(&decode(observation, o))
+        })
+    }
+
+    /// The set of `n_patterns` x `actions` binary features where pattern `k` is active for
+    /// observation `o` when `active(o, k)`.
+    pub fn from_predicate(
+        name: &str,
+        observation: ObservationModel,
+        actions: usize,
+        n_patterns: usize,
+        active: impl Fn(u32, usize) -> bool,
+    ) -> FeatureSet {
         let n_obs = observation.count();
         let mut start = Vec::with_capacity(n_obs * actions + 1);
         let mut index = Vec::new();
         start.push(0);
         for o in 0..n_obs as u32 {
-            let cells = decode(observation, o);
-            let matched: Vec<usize> = patterns
-                .iter()
-                .enumerate()
-                .filter(|(_, p)| p.matches(&cells))
-                .map(|(i, _)| i)
-                .collect();
+            let matched: Vec<usize> = (0..n_patterns).filter(|&k| active(o, k)).collect();
             for a in 0..actions {
                 for &pi in &matched {
                     index.push((pi * actions + a) as u32);
@@ -89,7 +103,7 @@ impl FeatureSet {
             name: name.to_string(),
             observation,
             actions,
-            n_features: patterns.len() * actions,
+            n_features: n_patterns * actions,
             start,
             index,
         }
@@ -170,6 +184,7 @@ fn moore3_patterns() -> Vec<Pattern> {
 pub const NAMES: &[&str] = &[
     "moore2-144",
     "moore3-288",
+    "vonneumann-220",
     "indicators-moore2",
     "indicators-moore3",
     "indicators-vonneumann",
@@ -185,6 +200,17 @@ pub fn by_name(name: &str) -> Option<FeatureSet> {
         "moore3-288" => {
             FeatureSet::from_patterns(name, ObservationModel::Moore3, a, &moore3_patterns())
         }
+        "vonneumann-220" => {
+            // 16 exact observations, then the 4 face neighbours (bit k of the observation).
+            let actions = shared::ActionSet::Async11.count();
+            FeatureSet::from_predicate(name, ObservationModel::VonNeumann, actions, 20, |o, k| {
+                if k < 16 {
+                    o as usize == k
+                } else {
+                    o >> (k - 16) & 1 == 1
+                }
+            })
+        }
         "indicators-moore2" => FeatureSet::indicators(ObservationModel::Moore2, a),
         "indicators-moore3" => FeatureSet::indicators(ObservationModel::Moore3, a),
         "indicators-vonneumann" => FeatureSet::indicators(ObservationModel::VonNeumann, a),
@@ -192,12 +218,13 @@ pub fn by_name(name: &str) -> Option<FeatureSet> {
     })
 }
 
-/// The default feature set for an observation model.
-pub fn default_for(observation: ObservationModel) -> &'static str {
-    match observation {
-        ObservationModel::Moore2 => "moore2-144",
-        ObservationModel::Moore3 => "moore3-288",
-        ObservationModel::VonNeumann => "indicators-vonneumann",
+/// The default feature set for an observation model and action set.
+pub fn default_for(observation: ObservationModel, actions: shared::ActionSet) -> &'static str {
+    match (observation, actions) {
+        (ObservationModel::VonNeumann, shared::ActionSet::Async11) => "vonneumann-220",
+        (ObservationModel::Moore2, _) => "moore2-144",
+        (ObservationModel::Moore3, _) => "moore3-288",
+        (ObservationModel::VonNeumann, _) => "indicators-vonneumann",
     }
 }
 
@@ -233,6 +260,14 @@ mod tests {
             }
         }
         assert_eq!(by_name("moore3-288").expect("set").len(), 288);
+        let v = by_name("vonneumann-220").expect("set");
+        assert_eq!((v.len(), v.actions, v.observation.count()), (220, 11, 16));
+        // Observation 0b0101 (N and S modules): its indicator plus the N and S features.
+        assert_eq!(v.active(0b0101, 10), &[5 * 11 + 10, 16 * 11 + 10, 18 * 11 + 10]);
+        let v = by_name("vonneumann-220").expect("set");
+        assert_eq!((v.len(), v.actions, v.observation.count()), (220, 11, 16));
+        // Observation 0b0101 (N and S modules): its indicator plus the N and S features.
+        assert_eq!(v.active(0b0101, 10), &[5 * 11 + 10, 16 * 11 + 10, 18 * 11 + 10]);
         assert!(by_name("nope").is_none());
     }
 }

@@ -3,7 +3,6 @@
 use crate::policy::{LogLinearPolicy, TablePolicy};
 use crate::AnyPolicy;
 use shared::config::{Algorithm, RunConfig};
-use shared::Action;
 
 #[derive(Debug, thiserror::Error)]
 pub enum InitError {
@@ -15,6 +14,12 @@ pub enum InitError {
         set_obs: &'static str,
         run_obs: &'static str,
     },
+    #[error("field `features`: feature set {set:?} has {set_actions} actions, the run's action set has {run_actions}")]
+    ActionMismatch {
+        set: String,
+        set_actions: usize,
+        run_actions: usize,
+    },
     #[error("field `observation`: the hand-coded policy needs Moore observations")]
     HandcodedNeedsMoore,
 }
@@ -24,13 +29,13 @@ pub fn initial_policy(cfg: &RunConfig) -> Result<AnyPolicy, InitError> {
     let obs = cfg.observation;
     Ok(match cfg.algorithm {
         Algorithm::Gaps | Algorithm::Igaps => {
-            AnyPolicy::Table(TablePolicy::zeros(obs, Action::COUNT))
+            AnyPolicy::Table(TablePolicy::zeros(obs, cfg.actions.count()))
         }
         Algorithm::Llgaps => {
             let name = cfg
                 .features
                 .clone()
-                .unwrap_or_else(|| crate::features::default_for(obs).to_string());
+                .unwrap_or_else(|| crate::features::default_for(obs, cfg.actions).to_string());
             let fs =
                 crate::features::by_name(&name).ok_or(InitError::UnknownFeatures(name.clone()))?;
             if fs.observation != obs {
@@ -38,6 +43,13 @@ pub fn initial_policy(cfg: &RunConfig) -> Result<AnyPolicy, InitError> {
                     set: name,
                     set_obs: fs.observation.name(),
                     run_obs: obs.name(),
+                });
+            }
+            if fs.actions != cfg.actions.count() {
+                return Err(InitError::ActionMismatch {
+                    set: name,
+                    set_actions: fs.actions,
+                    run_actions: cfg.actions.count(),
                 });
             }
             AnyPolicy::LogLinear(LogLinearPolicy::zeros(std::sync::Arc::new(fs)))

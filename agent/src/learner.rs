@@ -54,7 +54,12 @@ impl Learner {
         let scale = self.alpha * reward;
         if scale != 0.0 {
             self.policy.as_dyn_mut().gaps_step(counts, beta, scale);
-            self.sampler.invalidate(beta);
+            match self.policy {
+                // A table's step changes only the rows of the observations counted: the
+                // other cached rows stay exact.
+                AnyPolicy::Table(_) => self.sampler.invalidate_rows(&counts.obs),
+                _ => self.sampler.invalidate(beta),
+            }
         }
     }
 }

@@ -30,6 +30,16 @@ impl Sampler {
         self.valid.iter_mut().for_each(|v| *v = false);
     }
 
+    /// Forgets the cached rows of these observations only (the parameters of no other
+    /// observation changed, beta stays).
+    pub fn invalidate_rows(&mut self, observations: &[u32]) {
+        for &o in observations {
+            if let Some(v) = self.valid.get_mut(o as usize) {
+                *v = false;
+            }
+        }
+    }
+
     pub fn beta(&self) -> f64 {
         self.beta
     }

@@ -30,6 +30,14 @@ pub enum ObservationArg {
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum ActionsArg {
+    /// The nine actions N NE E SE S SW W NW NOP.
+    Standard,
+    /// The asynchronous eleven: the nine plus HOLD2 and HOLD4 (wait 2 or 4 clock periods).
+    Async11,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum ExecutionArg {
     Sync,
     Async,
@@ -76,7 +84,10 @@ pub struct RunArgs {
     /// Observation model (default moore2; moore3 when the lattice has obstacles).
     #[arg(long, value_enum)]
     pub observation: Option<ObservationArg>,
-    /// LLGAPS feature set (moore2-144, moore3-288, indicators-moore2, ...).
+    /// Action set: the standard nine, or the asynchronous eleven (the seeds' 11 actions).
+    #[arg(long, value_enum)]
+    pub actions: Option<ActionsArg>,
+    /// LLGAPS feature set (moore2-144, moore3-288, vonneumann-220, indicators-moore2, ...).
     #[arg(long)]
     pub features: Option<String>,
     /// Synchronous rounds or asynchronous clocks.
@@ -157,11 +168,17 @@ impl RunArgs {
             None if lattice_has_obstacles => c.observation = ObservationModel::Moore3,
             None => {}
         }
+        if let Some(a) = self.actions {
+            c.actions = match a {
+                ActionsArg::Standard => shared::ActionSet::Standard,
+                ActionsArg::Async11 => shared::ActionSet::Async11,
+            };
+        }
         if let Some(f) = &self.features {
             c.features = Some(f.clone());
         }
         if c.algorithm == Algorithm::Llgaps && c.features.is_none() {
-            c.features = Some(agent::features::default_for(c.observation).to_string());
+            c.features = Some(agent::features::default_for(c.observation, c.actions).to_string());
         }
         if let Some(e) = self.execution {
             c.execution = match e {

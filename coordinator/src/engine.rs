@@ -149,7 +149,7 @@ impl Engine {
                 let o = self.lattice.observe(id, model);
                 let li = self.learner_index(id);
                 let a = self.learners[li].act(o, &mut self.module_rngs[id as usize]);
-                let action = Action::ALL[a];
+                let action = self.cfg.actions.lattice_action(a);
                 if self.lattice.try_move(id, action) {
                     moves += 1;
                 } else if action != Action::Nop {
@@ -204,7 +204,7 @@ impl Engine {
             }
             let li = self.learner_index(id);
             let a = self.learners[li].act(seen[id as usize], &mut self.module_rngs[id as usize]);
-            let action = Action::ALL[a];
+            let action = self.cfg.actions.lattice_action(a);
             if self.lattice.try_move(id, action) {
                 moves += 1;
             } else if action != Action::Nop {
@@ -212,7 +212,11 @@ impl Engine {
             }
             taken[id as usize] += 1;
             if taken[id as usize] < self.cfg.steps {
-                let next = t + rng::exponential(&mut self.world_rng, period);
+                // A hold action makes the next tick come `hold` periods later.
+                let mut next = t;
+                for _ in 0..self.cfg.actions.hold(a) {
+                    next += rng::exponential(&mut self.world_rng, period);
+                }
                 heap.push(Reverse((key(next), seq, id, false)));
                 seq += 1;
             }
@@ -240,7 +244,7 @@ impl Engine {
             let o = self.lattice.observe(id, self.cfg.observation);
             let li = self.learner_index(id);
             let a = self.learners[li].act(o, &mut self.module_rngs[id as usize]);
-            moves += u64::from(self.lattice.try_move(id, Action::ALL[a]));
+            moves += u64::from(self.lattice.try_move(id, self.cfg.actions.lattice_action(a)));
         }
         moves
     }

@@ -217,7 +217,7 @@ fn base(
         ..RunConfig::default()
     };
     if algorithm == Algorithm::Llgaps {
-        c.features = Some(agent::features::default_for(observation).to_string());
+        c.features = Some(agent::features::default_for(observation, shared::ActionSet::Standard).to_string());
         c.alpha = LLGAPS_ALPHA;
     }
     c

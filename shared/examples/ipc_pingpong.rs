@@ -1,8 +1,14 @@
 //! Ping-pong between two processes over the iceoryx2 transport.
 //!
 //! ```text
-//! cargo run --release -p shared --example ipc_pingpong -- [ROUNDS] [--raw] [--idle SECS]
+//! cargo run --release -p shared --example ipc_pingpong -- [ROUNDS] [--raw] [--idle SECS] [--agents N]
 //! ```
+//!
+//! `--agents N` lays the swarm out for N agents (the world's outboxes, buffer sizes and
+//! service limits as in a swarm of N, the child playing agent 0) and waits the way the
+//! swarm does (world `recv` 200 ms slices, agent `recv` 250 ms slices): the message
+//! pattern of one synchronous turn, world -> agent `YourTurn` hot frame, agent -> world
+//! `Act` hot frame, between two processes. `scripts/bench.sh` compares the swarm with it.
 //!
 //! The parent ("world") re-executes this binary as the child ("agent-0"),
 //! sends `ROUNDS` (default 200000) hot frames one at a time and waits for each
@@ -24,13 +30,35 @@ use shared::transport::{unique_run_id, HotFrame, Incoming, Peer, SwarmLayout, Tr
 type Error = Box<dyn std::error::Error>;
 
 const TIMEOUT: Duration = Duration::from_secs(10);
+/// The swarm's waiting slices: the world-server's `recv` while awaiting an action, and the
+/// agent's `recv` between turns (world/src/server.rs, agent/src/agent_loop.rs).
+const WORLD_SLICE: Duration = Duration::from_millis(200);
+const AGENT_SLICE: Duration = Duration::from_millis(250);
+
+/// `recv` in slices of `slice` until `timeout`, as the swarm's loops do.
+fn recv_sliced(
+    t: &mut IpcTransport,
+    slice: Duration,
+    timeout: Duration,
+) -> Result<Option<Incoming>, Error> {
+    let start = Instant::now();
+    loop {
+        if let Some(m) = t.recv(slice)? {
+            return Ok(Some(m));
+        }
+        if start.elapsed() >= timeout {
+            return Ok(None);
+        }
+    }
+}
 
 fn main() -> Result<(), Error> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.first().map(String::as_str) == Some("child") {
         let run_id = args.get(1).ok_or("child: missing run id")?.clone();
         let raw = args.get(2).map(String::as_str) == Some("raw");
-        let layout = SwarmLayout::new(run_id, 1, 1024);
+        let agents: u32 = args.get(3).map(|a| a.parse()).transpose()?.unwrap_or(1);
+        let layout = SwarmLayout::new(run_id, agents, 1024);
         return if raw {
             raw::child(&layout)
         } else {
@@ -40,6 +68,7 @@ fn main() -> Result<(), Error> {
     let mut rounds: u32 = 200_000;
     let mut raw = false;
     let mut idle = Duration::from_secs(5);
+    let mut agents: u32 = 1;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
@@ -48,10 +77,11 @@ fn main() -> Result<(), Error> {
                 let secs: f64 = it.next().ok_or("--idle needs seconds")?.parse()?;
                 idle = Duration::from_secs_f64(secs);
             }
+            "--agents" => agents = it.next().ok_or("--agents needs a number")?.parse()?,
             n => rounds = n.parse()?,
         }
     }
-    let layout = SwarmLayout::new(unique_run_id("pingpong"), 1, 1024);
+    let layout = SwarmLayout::new(unique_run_id("pingpong"), agents.max(1), 1024);
     let result = if raw {
         raw::parent(&layout, rounds, idle)
     } else {
@@ -70,10 +100,10 @@ fn main() -> Result<(), Error> {
 fn spawn_child(layout: &SwarmLayout, raw: bool) -> Result<std::process::Child, Error> {
     let exe = std::env::current_exe()?;
     let mut cmd = Command::new(exe);
-    cmd.arg("child").arg(&layout.run_id);
-    if raw {
-        cmd.arg("raw");
-    }
+    cmd.arg("child")
+        .arg(&layout.run_id)
+        .arg(if raw { "raw" } else { "transport" })
+        .arg(layout.agents.to_string());
     Ok(cmd.stdin(Stdio::null()).spawn()?)
 }
 
@@ -160,7 +190,7 @@ fn parent(layout: &SwarmLayout, rounds: u32, idle: Duration) -> Result<(), Error
     }
     let ping = |world: &mut IpcTransport, i: u32| -> Result<(), Error> {
         world.send_hot(Peer::Agent(0), &frame(i))?;
-        match world.recv(TIMEOUT)? {
+        match recv_sliced(world, WORLD_SLICE, TIMEOUT)? {
             Some(Incoming::Hot(f)) if f.step == i => Ok(()),
             other => Err(format!("round {i}: unexpected {other:?}").into()),
         }
@@ -204,7 +234,7 @@ fn child(layout: &SwarmLayout) -> Result<(), Error> {
         IpcTransport::open(layout, Peer::Agent(0), &IpcOptions::default())?;
     agent.send_ctrl(Peer::World, b"ready")?;
     loop {
-        match agent.recv(TIMEOUT)? {
+        match recv_sliced(&mut agent, AGENT_SLICE, TIMEOUT)? {
             Some(Incoming::Hot(f)) => agent.send_hot(Peer::World, &f)?,
             Some(Incoming::Ctrl(b)) if b == b"quit" => return Ok(()),
             Some(Incoming::Ctrl(b)) => {

@@ -130,6 +130,56 @@ impl std::fmt::Display for Action {
     }
 }
 
+/// The actions a policy chooses among: the standard nine, or the asynchronous set of
+/// eleven (a reconstruction of the seeds' "2^4 observations, 11 actions"; see docs/MODEL.md).
+///
+/// The asynchronous set adds two *hold* actions to the nine: `HOLD2` and `HOLD4` leave
+/// the module in place (like `NOP`) and make its next action come after 2 and 4 clock
+/// periods instead of 1. A module on its own clock cannot rely on a turn order; holding is
+/// how it can let its neighbours move first.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ActionSet {
+    #[default]
+    Standard,
+    Async11,
+}
+
+impl ActionSet {
+    /// Number of actions (policy columns).
+    pub const fn count(self) -> usize {
+        match self {
+            ActionSet::Standard => 9,
+            ActionSet::Async11 => 11,
+        }
+    }
+
+    /// What action index `i` does to the lattice (the hold actions are `NOP` there).
+    #[inline]
+    pub fn lattice_action(self, i: usize) -> Action {
+        Action::ALL.get(i).copied().unwrap_or(Action::Nop)
+    }
+
+    /// How many clock periods until the module's next action after taking index `i`.
+    #[inline]
+    pub fn hold(self, i: usize) -> u32 {
+        match (self, i) {
+            (ActionSet::Async11, 9) => 2,
+            (ActionSet::Async11, 10) => 4,
+            _ => 1,
+        }
+    }
+
+    /// The name of action index `i`.
+    pub fn name(self, i: usize) -> &'static str {
+        match i {
+            9 => "HOLD2",
+            10 => "HOLD4",
+            _ => self.lattice_action(i).name(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -142,6 +192,20 @@ mod tests {
             assert_eq!(Action::parse(a.name()), Some(*a));
         }
         assert_eq!(Action::from_index(9), None);
+    }
+
+    #[test]
+    fn action_sets() {
+        assert_eq!(ActionSet::Standard.count(), 9);
+        assert_eq!(ActionSet::Async11.count(), 11);
+        for i in 0..9 {
+            assert_eq!(ActionSet::Async11.lattice_action(i), Action::ALL[i]);
+            assert_eq!(ActionSet::Async11.hold(i), 1);
+        }
+        assert_eq!(ActionSet::Async11.lattice_action(10), Action::Nop);
+        assert_eq!(ActionSet::Async11.hold(9), 2);
+        assert_eq!(ActionSet::Async11.hold(10), 4);
+        assert_eq!(ActionSet::Async11.name(9), "HOLD2");
     }
 
     #[test]

@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-use crate::ObservationModel;
+use crate::{ActionSet, ObservationModel};
 
 /// The learning algorithm (or fixed policy) a run uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -144,6 +144,9 @@ pub struct RunConfig {
     pub beta: BetaSchedule,
     pub learning: Learning,
     pub observation: ObservationModel,
+    /// The actions modules choose among (the nine, or the asynchronous eleven).
+    #[serde(default)]
+    pub actions: ActionSet,
     pub execution: Execution,
     /// Feature set of LLGAPS (by name, see `agent::features`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -175,6 +178,7 @@ impl Default for RunConfig {
             beta: BetaSchedule::constant(DEFAULT_BETA),
             learning: Learning::Pooled,
             observation: ObservationModel::Moore2,
+            actions: ActionSet::Standard,
             execution: Execution::Sync,
             features: None,
             igaps: None,
@@ -253,6 +257,9 @@ impl RunConfig {
                 "observation",
                 "the hand-coded policy needs a Moore observation",
             ));
+        }
+        if self.actions == ActionSet::Async11 && self.algorithm == Algorithm::Handcoded {
+            return Err(invalid("actions", "the hand-coded policy uses the standard nine actions"));
         }
         if let Some(s) = &self.igaps {
             if s.sizes.is_empty() || s.sizes.windows(2).any(|w| w[0] >= w[1]) || s.sizes[0] == 0 {

@@ -13,5 +13,5 @@ pub mod policy_file;
 pub mod rng;
 pub mod transport;
 
-pub use action::{Action, Dir};
+pub use action::{Action, ActionSet, Dir};
 pub use observation::ObservationModel;

@@ -262,3 +262,16 @@ fn many_agents_with_no_delay_keep_the_robot_connected() {
     assert_eq!(text.lines().count(), 11);
     assert_nothing_left(&run_id);
 }
+
+#[test]
+fn the_seeds_asynchronous_policy_runs_in_the_swarm_like_in_the_engine() {
+    // Von Neumann observations, the 11 actions and the 220 features; synchronous
+    // execution so that the swarm must reproduce the engine exactly.
+    train_and_swarm(
+        "v220",
+        &[
+            "--modules", "4", "--episodes", "10", "--seed", "5", "--steps", "15", "--algorithm", "llgaps", "--observation",
+            "vonneumann", "--actions", "async11", "--features", "vonneumann-220",
+        ],
+    );
+}

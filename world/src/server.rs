@@ -191,7 +191,7 @@ impl World {
                 self.t.send_hot(Peer::Agent(id), &turn.encode())?;
                 let action = self.await_act(id, episode, step)?;
                 requests += 1;
-                let action = Action::ALL[action as usize];
+                let action = self.cfg.actions.lattice_action(action as usize);
                 if self.lattice.try_move(id, action) {
                     moves += 1;
                 } else if action != Action::Nop {
@@ -254,7 +254,7 @@ impl World {
                 tracing::warn!("control message mid-episode ignored");
                 continue;
             };
-            let req = match AgentToWorld::decode(&f, Action::COUNT) {
+            let req = match AgentToWorld::decode(&f, self.cfg.actions.count()) {
                 Ok(r) => r,
                 Err(e) => {
                     self.refused += 1;
@@ -291,7 +291,7 @@ impl World {
                     ..
                 } if e == episode && seq == next_seq[id as usize] && taken[id as usize] < steps => {
                     requests += 1;
-                    let action = Action::ALL[action as usize];
+                    let action = self.cfg.actions.lattice_action(action as usize);
                     let moved = !timed_out && self.lattice.try_move(id, action);
                     if moved {
                         moves += 1;
@@ -357,7 +357,7 @@ impl World {
                 continue;
             };
             match msg {
-                Incoming::Hot(f) => match AgentToWorld::decode(&f, Action::COUNT) {
+                Incoming::Hot(f) => match AgentToWorld::decode(&f, self.cfg.actions.count()) {
                     Ok(AgentToWorld::Act {
                         module,
                         episode: e,

@@ -218,7 +218,7 @@ impl Driver {
                 }
             }
             let obs = cfg.observation.count();
-            let sum = SparseCounts::sum(parts.iter().flatten(), obs, shared::Action::COUNT);
+            let sum = SparseCounts::sum(parts.iter().flatten(), obs, cfg.actions.count());
             self.to_agents(&CoordinatorToAgent::PooledUpdate {
                 episode: e,
                 reward,

@@ -178,7 +178,7 @@ pub fn layout_for(
     cfg: &crate::config::RunConfig,
 ) -> crate::transport::SwarmLayout {
     let observations = cfg.observation.count();
-    let actions = crate::Action::COUNT;
+    let actions = cfg.actions.count();
     let rows = observations.min(modules as usize * cfg.steps as usize);
     let counts = rows * 5 * (actions + 1);
     let policy = observations * actions * 9;
