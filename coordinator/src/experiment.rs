@@ -54,6 +54,8 @@ pub enum ExperimentName {
     Fig2b,
     Large,
     Obstacles,
+    /// Synchronous against asynchronous learning (issue 5).
+    Async,
 }
 
 impl ExperimentName {
@@ -63,6 +65,7 @@ impl ExperimentName {
             ExperimentName::Fig2b => "fig2b",
             ExperimentName::Large => "large",
             ExperimentName::Obstacles => "obstacles",
+            ExperimentName::Async => "async",
         }
     }
 }
@@ -130,6 +133,11 @@ impl Defaults {
                 runs: 10,
                 episodes: 10_000,
                 modules: vec![],
+            },
+            ExperimentName::Async => Defaults {
+                runs: 10,
+                episodes: 10_000,
+                modules: vec![6, 20],
             },
         }
     }
@@ -312,6 +320,34 @@ pub fn plan(
                     ll,
                 ));
                 baselines.extend(baselines_for(&n.to_string(), &g, n, modules_spec(n), moore));
+            }
+        }
+        ExperimentName::Async => {
+            use shared::config::Execution;
+            for &n in modules {
+                let g = format!("{n} modules");
+                for (exec, tag) in [(Execution::Sync, "sync"), (Execution::Async, "async")] {
+                    let with = |mut c: RunConfig| {
+                        c.execution = exec;
+                        if exec == Execution::Async {
+                            c.async_spec = Some(Default::default());
+                        }
+                        c
+                    };
+                    let moore = ObservationModel::Moore2;
+                    let gaps = with(base(Algorithm::Gaps, modules_spec(n), moore, episodes));
+                    conditions.push(condition(format!("gaps-{tag}-{n}"), &format!("GAPS table, {tag}"), &g, n, gaps));
+                    let ll = with(base(Algorithm::Llgaps, modules_spec(n), moore, episodes));
+                    conditions.push(condition(format!("llgaps144-{tag}-{n}"), &format!("LLGAPS 144, {tag}"), &g, n, ll));
+                    // The seeds' asynchronous policy: von Neumann, 11 actions, 220 features;
+                    // about two active features per pair, so the table's alpha suits it.
+                    let mut v = with(base(Algorithm::Llgaps, modules_spec(n), ObservationModel::VonNeumann, episodes));
+                    v.actions = shared::ActionSet::Async11;
+                    v.features = Some("vonneumann-220".into());
+                    v.alpha = shared::config::DEFAULT_ALPHA;
+                    conditions.push(condition(format!("vn220-{tag}-{n}"), &format!("LLGAPS 220 (vN, 11 actions), {tag}"), &g, n, v));
+                }
+                baselines.extend(baselines_for(&n.to_string(), &g, n, modules_spec(n), ObservationModel::Moore2));
             }
         }
         ExperimentName::Obstacles => {
