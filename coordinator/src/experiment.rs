@@ -1227,6 +1227,27 @@ mod tests {
     }
 
     #[test]
+    fn async_plan_pairs_every_policy_sync_and_async() {
+        use shared::config::Execution;
+        let p = tiny(ExperimentName::Async, &[4, 6]);
+        assert_eq!(p.conditions.len(), 12);
+        for c in &p.conditions {
+            let want = if c.key.contains("-async-") { Execution::Async } else { Execution::Sync };
+            assert_eq!(c.cfg.execution, want, "{}", c.key);
+            if c.key.starts_with("vn220") {
+                assert_eq!(c.cfg.actions, shared::ActionSet::Async11);
+                assert_eq!(c.cfg.observation, ObservationModel::VonNeumann);
+            }
+        }
+        // Every condition builds its engine and runs.
+        for c in &p.conditions {
+            let mut e = crate::engine::Engine::new(&c.cfg).expect("engine");
+            let r = e.run_episode();
+            assert_eq!(r.modules, c.modules, "{}", c.key);
+        }
+    }
+
+    #[test]
     fn plans_have_the_conditions_of_the_seeds() {
         let p = tiny(ExperimentName::Fig2a, &[6]);
         let keys: Vec<&str> = p.conditions.iter().map(|c| c.key.as_str()).collect();
