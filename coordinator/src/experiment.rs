@@ -97,6 +97,10 @@ pub struct ExperimentArgs {
     /// LLGAPS's learning rate (default: the one chosen by the sweep in docs/RESULTS.md).
     #[arg(long)]
     pub llgaps_alpha: Option<f64>,
+    /// Run every condition synchronously or asynchronously (the `async` experiment
+    /// compares both and ignores this).
+    #[arg(long, value_enum)]
+    pub execution: Option<crate::args::ExecutionArg>,
     /// Do not run: read the runs already in --out (same settings) and write the CSVs and
     /// plots again.
     #[arg(long)]
@@ -1166,6 +1170,18 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
             .filter(|c| c.cfg.algorithm == Algorithm::Llgaps)
         {
             c.cfg.alpha = a;
+        }
+    }
+    if let (Some(e), false) = (args.execution, args.name == ExperimentName::Async) {
+        let exec = match e {
+            crate::args::ExecutionArg::Sync => shared::config::Execution::Sync,
+            crate::args::ExecutionArg::Async => shared::config::Execution::Async,
+        };
+        for c in plan.conditions.iter_mut().chain(plan.baselines.iter_mut()) {
+            c.cfg.execution = exec;
+            if exec == shared::config::Execution::Async && c.cfg.async_spec.is_none() {
+                c.cfg.async_spec = Some(Default::default());
+            }
         }
     }
     tracing::info!(
