@@ -52,14 +52,74 @@ impl Learner {
     pub fn update(&mut self, counts: &SparseCounts, reward: f64) {
         let beta = self.sampler.beta();
         let scale = self.alpha * reward;
-        if scale != 0.0 {
-            self.policy.as_dyn_mut().gaps_step(counts, beta, scale);
-            match self.policy {
-                // A table's step changes only the rows of the observations counted: the
-                // other cached rows stay exact.
-                AnyPolicy::Table(_) => self.sampler.invalidate_rows(&counts.obs),
-                _ => self.sampler.invalidate(beta),
+        if scale == 0.0 {
+            return;
+        }
+        match &mut self.policy {
+            AnyPolicy::Table(t) => {
+                // TablePolicy::gaps_step, with pi(. | o) taken from the sampler's cache
+                // (the very numbers gaps_step would compute: same parameters, same beta,
+                // same function), so each row's softmax runs once per episode. A row's
+                // step depends on and changes only that row, so the other cached rows stay
+                // exact.
+                let a = t.actions;
+                for (o, row) in counts.rows() {
+                    let pi = self.sampler.probabilities(&*t, o);
+                    let n_o: u32 = row.iter().sum();
+                    let th = &mut t.theta[o as usize * a..(o as usize + 1) * a];
+                    for k in 0..a {
+                        th[k] += scale * (f64::from(row[k]) - pi[k] * f64::from(n_o));
+                    }
+                }
+                self.sampler.invalidate_rows(&counts.obs);
             }
+            p => {
+                p.as_dyn_mut().gaps_step(counts, beta, scale);
+                self.sampler.invalidate(beta);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::counts::Counts;
+    use crate::policy::{Policy, TablePolicy};
+    use shared::rng::{stream, Stream};
+    use shared::ObservationModel;
+
+    /// The learner's table update (with cached probabilities, partial invalidation) gives
+    /// bit for bit the parameters of `TablePolicy::gaps_step` with a fresh cache.
+    #[test]
+    fn table_update_equals_gaps_step_bit_for_bit() {
+        let mut reference = TablePolicy::zeros(ObservationModel::Moore2, 9);
+        let mut learner = Learner::new(AnyPolicy::Table(reference.clone()), 0.03, 0.7);
+        let mut r = stream(3, Stream::Module(0));
+        let mut other = stream(4, Stream::Module(1));
+        for episode in 0..200 {
+            learner.begin_episode(0.7);
+            for _ in 0..300 {
+                let o = shared::rng::below(&mut r, 40) * 5;
+                learner.act(o, &mut r);
+            }
+            let mut c = learner.episode_counts();
+            if episode % 3 == 0 {
+                // pooled: rows this learner never sampled
+                let mut extra = Counts::new(256, 9);
+                extra.record(255 - shared::rng::below(&mut other, 10), 4);
+                c = SparseCounts::sum([&c, &extra.to_sparse()], 256, 9);
+            }
+            let reward = shared::rng::unit(&mut r) * 4.0 - 1.0;
+            reference.gaps_step(&c, 0.7, 0.03 * reward);
+            learner.update(&c, reward);
+            let got = learner.policy.as_dyn().params();
+            assert!(
+                got.iter()
+                    .zip(reference.params())
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "episode {episode}"
+            );
         }
     }
 }

@@ -1,5 +1,7 @@
-//! Drawing actions fast: a cache of each observation's cumulative probabilities, valid
-//! while the parameters and beta stay the same (all of an episode).
+//! Drawing actions fast: a cache of each observation's probabilities and their cumulative
+//! sums, valid while the parameters and beta stay the same (all of an episode). The GAPS
+//! update of a table policy reads the same cached probabilities (they are the ones it
+//! would compute), so each row's softmax is computed once per episode.
 
 use crate::policy::Policy;
 use rand_core::RngCore;
@@ -9,8 +11,8 @@ pub struct Sampler {
     actions: usize,
     beta: f64,
     cdf: Vec<f64>,
+    probs: Vec<f64>,
     valid: Vec<bool>,
-    scratch: Vec<f64>,
 }
 
 impl Sampler {
@@ -19,8 +21,8 @@ impl Sampler {
             actions,
             beta,
             cdf: vec![0.0; observations * actions],
+            probs: vec![0.0; observations * actions],
             valid: vec![false; observations],
-            scratch: vec![0.0; actions],
         }
     }
 
@@ -44,6 +46,32 @@ impl Sampler {
         self.beta
     }
 
+    /// Computes and caches observation `o`'s row if it is not cached.
+    #[inline]
+    fn ensure_row(&mut self, policy: &dyn Policy, o: u32) {
+        if !self.valid[o as usize] {
+            let a = self.actions;
+            let row = o as usize * a;
+            let probs = &mut self.probs[row..row + a];
+            policy.probabilities(o, self.beta, probs);
+            let mut acc = 0.0;
+            for (c, p) in self.cdf[row..row + a].iter_mut().zip(probs.iter()) {
+                acc += *p;
+                *c = acc;
+            }
+            self.valid[o as usize] = true;
+        }
+    }
+
+    /// pi(. | o) at the sampler's beta under `policy` (cached; exactly what
+    /// `policy.probabilities(o, beta, ..)` computes).
+    #[inline]
+    pub fn probabilities(&mut self, policy: &dyn Policy, o: u32) -> &[f64] {
+        self.ensure_row(policy, o);
+        let row = o as usize * self.actions;
+        &self.probs[row..row + self.actions]
+    }
+
     /// An action for observation `o` drawn from `policy` with one 53-bit uniform draw.
     #[inline]
     pub fn sample<R: RngCore + ?Sized>(
@@ -52,20 +80,15 @@ impl Sampler {
         o: u32,
         rng: &mut R,
     ) -> usize {
+        self.ensure_row(policy, o);
         let a = self.actions;
         let row = o as usize * a;
-        if !self.valid[o as usize] {
-            policy.probabilities(o, self.beta, &mut self.scratch);
-            let mut acc = 0.0;
-            for k in 0..a {
-                acc += self.scratch[k];
-                self.cdf[row + k] = acc;
-            }
-            self.valid[o as usize] = true;
-        }
-        let u = shared::rng::unit(rng) * self.cdf[row + a - 1];
         let cdf = &self.cdf[row..row + a];
-        cdf.iter().position(|&c| u < c).unwrap_or(a - 1)
+        let u = shared::rng::unit(rng) * cdf[a - 1];
+        // The first k with u < cdf[k]: since the sums never decrease, the number of k with
+        // cdf[k] <= u (counted without branches), or the last action if u reaches them all.
+        let below: usize = cdf.iter().map(|&c| usize::from(c <= u)).sum();
+        below.min(a - 1)
     }
 }
 

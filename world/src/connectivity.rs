@@ -24,6 +24,17 @@ pub struct Scratch {
 }
 
 impl Scratch {
+    /// Becomes equivalent to `src` (same grid size, same count of searches), keeping its
+    /// own buffers when the size matches: stamps older than the generation mean nothing.
+    pub(crate) fn reset_from(&mut self, src: &Scratch) {
+        if self.stamp.len() != src.stamp.len() {
+            self.stamp.clone_from(&src.stamp);
+            self.label.clone_from(&src.label);
+            self.generation = src.generation;
+        }
+        self.searches = src.searches;
+    }
+
     pub(crate) fn resize(&mut self, cells: usize) {
         self.stamp = vec![0; cells];
         self.label = vec![0; cells];
@@ -43,10 +54,8 @@ pub fn connected_without(l: &mut Lattice, id: u32) -> bool {
     }
     let p = l.position(id);
     let mut ring = 0u8; // bit i: neighbour Dir i is a module
-    for d in Dir::ALL {
-        if is_module(l.raw(p.step(d))) {
-            ring |= 1 << d.index();
-        }
+    for (i, r) in l.ring_raw(p).into_iter().enumerate() {
+        ring |= u8::from(is_module(r)) << i;
     }
     let faces = ring & 0b0101_0101;
     if faces.count_ones() <= 1 {
@@ -60,15 +69,44 @@ pub fn connected_without(l: &mut Lattice, id: u32) -> bool {
     lockstep_search(l, p, &groups)
 }
 
+/// At most four face directions, without a heap allocation (this runs on most moves).
+#[derive(Clone, Copy, Debug)]
+struct Groups {
+    dirs: [Dir; 4],
+    len: usize,
+}
+
+impl Groups {
+    fn new() -> Groups {
+        Groups {
+            dirs: [Dir::N; 4],
+            len: 0,
+        }
+    }
+
+    fn push(&mut self, d: Dir) {
+        self.dirs[self.len] = d;
+        self.len += 1;
+    }
+}
+
+impl std::ops::Deref for Groups {
+    type Target = [Dir];
+    fn deref(&self) -> &[Dir] {
+        &self.dirs[..self.len]
+    }
+}
+
 /// The face neighbours (as directions), one per run of consecutive module cells of the
 /// ring that contains a face neighbour.
-fn face_groups(ring: u8) -> Vec<Dir> {
+fn face_groups(ring: u8) -> Groups {
+    let mut out = Groups::new();
     if ring == 0xFF {
-        return vec![Dir::N];
+        out.push(Dir::N);
+        return out;
     }
     // Start just after an empty cell so that runs do not wrap.
     let start = (0..8).find(|&i| ring >> i & 1 == 0).unwrap_or(0);
-    let mut out = Vec::with_capacity(4);
     let mut in_run = false;
     let mut run_has_face: Option<Dir> = None;
     for k in 1..=8 {

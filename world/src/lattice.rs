@@ -41,7 +41,7 @@ const EDGE: i32 = 3;
 
 /// The world's state. Module ids are `0..n`, in the order the robot was given (for a
 /// lattice file: sorted by x, then y).
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct Lattice {
     pub(crate) w: i32,
     pub(crate) h: i32,
@@ -51,6 +51,35 @@ pub struct Lattice {
     pub(crate) modules: Vec<Pos>,
     obstacles: Vec<Pos>,
     pub(crate) scratch: crate::connectivity::Scratch,
+}
+
+impl Clone for Lattice {
+    fn clone(&self) -> Lattice {
+        Lattice {
+            w: self.w,
+            h: self.h,
+            ox: self.ox,
+            oy: self.oy,
+            cells: self.cells.clone(),
+            modules: self.modules.clone(),
+            obstacles: self.obstacles.clone(),
+            scratch: self.scratch.clone(),
+        }
+    }
+
+    /// Reuses this lattice's buffers (the engine resets to the initial lattice at every
+    /// episode's start: no allocation, and the search scratch is kept when the grid has
+    /// the same size, its generation stamps staying valid).
+    fn clone_from(&mut self, src: &Lattice) {
+        self.w = src.w;
+        self.h = src.h;
+        self.ox = src.ox;
+        self.oy = src.oy;
+        self.cells.clone_from(&src.cells);
+        self.modules.clone_from(&src.modules);
+        self.obstacles.clone_from(&src.obstacles);
+        self.scratch.reset_from(&src.scratch);
+    }
 }
 
 impl Lattice {
@@ -124,6 +153,39 @@ impl Lattice {
             self.cells[self.index(p)]
         } else {
             EMPTY
+        }
+    }
+
+    /// Whether all 8 neighbours of `p` are inside the grid (always true for a module:
+    /// the grid keeps free cells around the robot).
+    #[inline]
+    pub(crate) fn interior(&self, p: Pos) -> bool {
+        p.x > self.ox && p.y > self.oy && p.x < self.ox + self.w - 1 && p.y < self.oy + self.h - 1
+    }
+
+    /// The raw contents of `p`'s 8 neighbours, in `Dir::ALL` order: one index computation
+    /// and eight loads when `p` is inside the grid (the hot path of observing and of the
+    /// connectivity check), cell by cell otherwise.
+    #[inline]
+    pub(crate) fn ring_raw(&self, p: Pos) -> [u32; 8] {
+        if self.interior(p) {
+            let k = self.index(p);
+            let w = self.w as usize;
+            let c = &self.cells[k - w - 1..k + w + 2];
+            let (s, m, n) = (0, w, 2 * w);
+            // N NE E SE S SW W NW
+            [
+                c[n + 1],
+                c[n + 2],
+                c[m + 2],
+                c[s + 2],
+                c[s + 1],
+                c[s],
+                c[m],
+                c[n],
+            ]
+        } else {
+            Dir::ALL.map(|d| self.raw(p.step(d)))
         }
     }
 

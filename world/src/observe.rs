@@ -9,9 +9,10 @@ impl Lattice {
     pub fn observe_at(&self, p: Pos, model: ObservationModel) -> u32 {
         match model {
             ObservationModel::Moore2 => {
+                let ring = self.ring_raw(p);
                 let mut o = 0;
-                for d in Dir::ALL {
-                    o |= u32::from(self.raw(p.step(d)) < OBSTACLE) << d.index();
+                for (i, r) in ring.into_iter().enumerate() {
+                    o |= u32::from(r < OBSTACLE) << i;
                 }
                 o
             }

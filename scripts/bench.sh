@@ -1,0 +1,134 @@
+#!/usr/bin/env bash
+# The benchmarks of issue 7 (see BENCHMARKS.md): engine vs floor loop, swarm vs raw
+# two-process ping-pong, idle agent CPU, RSS at 70 agents, growth of a round's cost.
+#
+#   scripts/bench.sh                 # everything, a few minutes on 2 cores
+#   QUICK=1 scripts/bench.sh         # shorter runs (rougher figures)
+#   DIVAN=1 scripts/bench.sh         # also divan's statistics for the engine episodes
+#
+# Builds with CARGO_TARGET_DIR (default: target). Writes its raw outputs to
+# ${BENCH_OUT:-runs/bench}/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+TARGET=${CARGO_TARGET_DIR:-target}
+export CARGO_TARGET_DIR=$TARGET
+OUT=${BENCH_OUT:-runs/bench}
+mkdir -p "$OUT"
+B=$TARGET/release
+QUICK=${QUICK:-0}
+
+echo "== machine"
+echo "$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(nproc) cores, $(free -g | awk '/Mem:/{print $2}') GiB, Linux $(uname -r), $(rustc --version)"
+
+echo "== build (release)"
+cargo build --release --workspace --bins -q
+cargo build --release -p shared --example ipc_pingpong -q
+cargo bench -p coordinator --bench engine --no-run -q 2>/dev/null || cargo bench -p coordinator --bench engine --no-run
+
+echo
+echo "== engine: module-steps/s beside the floor loop (one core: taskset -c 0)"
+if [ "$QUICK" = 1 ]; then export BENCH_MS=250; fi
+if [ "${DIVAN:-0}" = 1 ]; then
+    taskset -c 0 cargo bench -p coordinator --bench engine -q 2>/dev/null | tee "$OUT/engine.txt"
+else
+    BENCH_SUMMARY_ONLY=1 taskset -c 0 cargo bench -p coordinator --bench engine -q 2>/dev/null | tee "$OUT/engine.txt"
+fi
+
+# CPU seconds (all threads) of a process, from /proc/PID/task/*/schedstat (ns on CPU).
+cpu_ns() {
+    local pid=$1 total=0 t
+    for t in /proc/"$pid"/task/*/schedstat; do
+        [ -r "$t" ] || continue
+        total=$((total + $(cut -d' ' -f1 "$t" 2>/dev/null || echo 0)))
+    done
+    echo "$total"
+}
+rss_kb() { awk '/VmRSS/{print $2}' /proc/"$1"/status 2>/dev/null || echo 0; }
+children_named() { # pids of processes named $2 whose parent is $1
+    local parent=$1 name=$2 p
+    for p in $(pgrep -P "$parent" 2>/dev/null); do
+        [ "$(cat /proc/"$p"/comm 2>/dev/null)" = "$name" ] && echo "$p"
+    done
+    return 0
+}
+
+echo
+echo "== raw two-process ping-pong, the swarm's turn pattern (YourTurn/Act hot frames, same recv slices)"
+PP_ROUNDS=200000
+[ "$QUICK" = 1 ] && PP_ROUNDS=50000
+declare -A PP
+for n in 6 20 70; do
+    line=$("$B/examples/ipc_pingpong" "$PP_ROUNDS" --agents "$n" --idle 0.2 | tee -a "$OUT/pingpong.txt" | grep '^\[transport\]')
+    rate=$(echo "$line" | sed -E 's/.*: ([0-9]+) round trips\/s.*/\1/')
+    PP[$n]=$rate
+    echo "  layout of $n agents: $line"
+done
+raw=$("$B/examples/ipc_pingpong" "$PP_ROUNDS" --raw --idle 0.2 | tee -a "$OUT/pingpong.txt" | grep '^\[raw')
+echo "  bare iceoryx2 ports:  $raw"
+
+echo
+echo "== swarm: module-steps/s (coordinator swarm, synchronous pooled GAPS, T = 50)"
+declare -A EPIS=([6]=300 [20]=80 [70]=20)
+if [ "$QUICK" = 1 ]; then EPIS=([6]=100 [20]=30 [70]=8); fi
+printf '%7s %10s %14s %12s %16s %10s %13s %12s\n' agents episodes episodes/s us/turn "swarm Mstep/s" "ping Mstep/s" swarm/ping "us/round"
+declare -A SW_US
+for n in 6 20 70; do
+    dir="$OUT/swarm$n"
+    rm -rf "$dir"
+    "$B/coordinator" swarm --modules "$n" --episodes "${EPIS[$n]}" --seed 1 --out "$dir" >"$OUT/swarm$n.log" 2>&1
+    per=$(awk -F, '$1=="per_episode"{print $2}' "$dir/timings.csv")
+    awk -v n="$n" -v e="${EPIS[$n]}" -v per="$per" -v pp="${PP[$n]}" 'BEGIN{
+        steps=n*50; rate=steps/per; us=per*1e6/steps;
+        printf "%7d %10d %14.1f %12.2f %16.4f %10.4f %13.3f %12.1f\n", n, e, 1/per, us, rate/1e6, pp/1e6, rate/pp, us*n }'
+    SW_US[$n]=$(awk -v n="$n" -v per="$per" 'BEGIN{print per*1e6/(n*50)}')
+done
+
+echo
+echo "== 70 agents: RSS and CPU of the processes, and an idle agent (coordinator stopped)"
+dir="$OUT/swarm70-mem"
+rm -rf "$dir"
+"$B/coordinator" swarm --modules 70 --episodes 100000 --seed 1 --out "$dir" >"$OUT/swarm70-mem.log" 2>&1 &
+coord=$!
+agents=""
+for _ in $(seq 1 100); do
+    sleep 0.2
+    agents=$(children_named "$coord" agent)
+    [ "$(echo "$agents" | wc -w)" -ge 70 ] && [ -n "$(children_named "$coord" world-server)" ] && break
+done
+world=$(children_named "$coord" world-server)
+sleep 3 # let episodes run
+a0=$(echo "$agents" | head -1)
+rss_sum=0
+for p in $agents; do rss_sum=$((rss_sum + $(rss_kb "$p"))); done
+echo "  RSS while learning: world-server $(rss_kb "$world") kB, one agent $(rss_kb "$a0") kB (mean of 70: $((rss_sum / 70)) kB), coordinator $(rss_kb "$coord") kB"
+# busy CPU: over 2 s of learning
+w0=$(cpu_ns "$world"); g0=$(cpu_ns "$a0"); c0=$(cpu_ns "$coord"); t0=$(date +%s%N)
+sleep 2
+w1=$(cpu_ns "$world"); g1=$(cpu_ns "$a0"); c1=$(cpu_ns "$coord"); t1=$(date +%s%N)
+awk -v w=$((w1 - w0)) -v g=$((g1 - g0)) -v c=$((c1 - c0)) -v t=$((t1 - t0)) 'BEGIN{
+    printf "  CPU while learning (share of one core): world-server %.1f%%, one agent %.2f%%, coordinator %.1f%%\n", 100*w/t, 100*g/t, 100*c/t }'
+# idle: stop the coordinator (between or inside an episode the world finishes it and waits)
+kill -STOP "$coord"
+sleep 3.5 # past the agents' 2 s orphan-check threshold: the steady idle state
+g0=$(cpu_ns "$a0"); w0=$(cpu_ns "$world"); t0=$(date +%s%N)
+sleep 4
+g1=$(cpu_ns "$a0"); w1=$(cpu_ns "$world"); t1=$(date +%s%N)
+all=0
+for p in $agents; do all=$((all + $(cpu_ns "$p"))); done
+kill -CONT "$coord"
+awk -v g=$((g1 - g0)) -v w=$((w1 - w0)) -v t=$((t1 - t0)) 'BEGIN{
+    printf "  idle (no traffic, 4 s): one agent %.3f%% of a core, world-server %.3f%%\n", 100*g/t, 100*w/t }'
+kill -INT "$coord" 2>/dev/null || true
+wait "$coord" 2>/dev/null || true
+
+echo
+echo "== growth of a round's cost with N"
+printf '%7s %16s %16s\n' N "engine us/round" "swarm us/round"
+awk '/^ *[0-9]+ /{print $1, $6}' "$OUT/engine.txt" >"$OUT/engine-rounds.txt"
+while read -r n r; do
+    s=${SW_US[$n]:-}
+    if [ -n "$s" ]; then s=$(awk -v s="$s" -v n="$n" 'BEGIN{printf "%.1f", s*n}'); else s=-; fi
+    printf '%7s %16s %16s\n' "$n" "$r" "$s"
+done <"$OUT/engine-rounds.txt"
+echo
+echo "raw outputs in $OUT/"
