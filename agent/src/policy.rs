@@ -355,22 +355,26 @@ mod tests {
     #[test]
     fn gaps_update_is_the_numerical_gradient_of_log_likelihood() {
         let (p, c) = small_case();
-        let beta = 1.7;
-        // One step with scale 1 adds the analytic gradient / beta to theta.
+        assert_step_is_the_gradient(&p, &c, 1.7);
+    }
+
+    /// One GAPS step with scale 1 adds the gradient of the log-likelihood, divided by
+    /// beta, to the parameters: compare with central differences.
+    fn assert_step_is_the_gradient<P: Policy + Clone>(p: &P, c: &SparseCounts, beta: f64) {
         let mut q = p.clone();
-        q.gaps_step(&c, beta, 1.0);
+        q.gaps_step(c, beta, 1.0);
         let h = 1e-6;
-        for k in 0..p.theta.len() {
+        for k in 0..p.params().len() {
             let mut plus = p.clone();
-            plus.theta[k] += h;
+            plus.params_mut()[k] += h;
             let mut minus = p.clone();
-            minus.theta[k] -= h;
+            minus.params_mut()[k] -= h;
             let numeric =
-                (log_likelihood(&plus, &c, beta) - log_likelihood(&minus, &c, beta)) / (2.0 * h);
-            let analytic = (q.theta[k] - p.theta[k]) * beta;
+                (log_likelihood(&plus, c, beta) - log_likelihood(&minus, c, beta)) / (2.0 * h);
+            let analytic = (q.params()[k] - p.params()[k]) * beta;
             assert!(
                 (numeric - analytic).abs() < 1e-6,
-                "param {k}: {numeric} vs {analytic}"
+                "parameter {k}: {numeric} vs {analytic}"
             );
         }
     }
@@ -392,24 +396,7 @@ mod tests {
         ] {
             c.record(o, a);
         }
-        let c = c.to_sparse();
-        let beta = 0.8;
-        let mut q = p.clone();
-        q.gaps_step(&c, beta, 1.0);
-        let h = 1e-6;
-        for k in 0..p.theta.len() {
-            let mut plus = p.clone();
-            plus.theta[k] += h;
-            let mut minus = p.clone();
-            minus.theta[k] -= h;
-            let numeric =
-                (log_likelihood(&plus, &c, beta) - log_likelihood(&minus, &c, beta)) / (2.0 * h);
-            let analytic = (q.theta[k] - p.theta[k]) * beta;
-            assert!(
-                (numeric - analytic).abs() < 1e-6,
-                "feature {k}: {numeric} vs {analytic}"
-            );
-        }
+        assert_step_is_the_gradient(&p, &c.to_sparse(), 0.8);
     }
 
     #[test]
