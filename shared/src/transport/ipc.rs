@@ -1145,6 +1145,26 @@ impl<S: Service> IpcTransport<S> {
         }
     }
 
+    /// `try_recv`, consuming the pending wake-up events first or not (when a wait
+    /// has just consumed them).
+    fn try_recv_inner(&mut self, consume: bool) -> Result<Option<Incoming>, TransportError> {
+        if let Some(m) = self.queue.pop_front() {
+            return Ok(Some(m));
+        }
+        if let Some(st) = &self.state {
+            // Hands the newest state to watchers that connected since the last
+            // publish (history), without waiting for the next publish.
+            if let Err(e) = st.publisher.update_connections() {
+                tracing::debug!(error = ?e, "state publisher could not connect to every watcher");
+            }
+        }
+        if consume {
+            self.consume_wakeups()?;
+        }
+        self.drain()?;
+        Ok(self.queue.pop_front())
+    }
+
     /// Consumes pending wake-up events without blocking.
     fn consume_wakeups(&self) -> Result<(), TransportError> {
         match self.listener.try_wait(|_| {}) {
@@ -1190,27 +1210,31 @@ impl<S: Service> Transport for IpcTransport<S> {
     }
 
     fn try_recv(&mut self) -> Result<Option<Incoming>, TransportError> {
-        if let Some(m) = self.queue.pop_front() {
-            return Ok(Some(m));
-        }
-        if let Some(st) = &self.state {
-            // Hands the newest state to watchers that connected since the last
-            // publish (history), without waiting for the next publish.
-            if let Err(e) = st.publisher.update_connections() {
-                tracing::debug!(error = ?e, "state publisher could not connect to every watcher");
-            }
-        }
-        self.consume_wakeups()?;
-        self.drain()?;
-        Ok(self.queue.pop_front())
+        self.try_recv_inner(true)
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError> {
         let deadline = deadline_after(timeout);
+        // The subscribers first, without asking the event socket: in a
+        // request/response pattern the answer is usually not there yet, and the
+        // wait below consumes every pending event (iceoryx2's wait calls back
+        // for all of them), so after a wait we drain without asking again. A
+        // message found without waiting has its event consumed (it is usually
+        // pending). Every recv drains before it waits, so consuming an event
+        // whose message arrives later loses nothing: a message that arrives
+        // after the drain leaves a pending event, so the wait returns at once.
+        // (iceoryx2's unix-socket listener costs ~7 system calls per wait and
+        // 1-2 per non-blocking look: this order does each at most once.)
+        // Messages queued by an earlier drain had their events consumed then.
+        if let Some(m) = self.queue.pop_front() {
+            return Ok(Some(m));
+        }
+        let mut waited = false;
         loop {
-            // Events first, then the subscribers: a message arriving after the
-            // drain leaves a pending event, so the wait below returns at once.
-            if let Some(m) = self.try_recv()? {
+            if let Some(m) = self.try_recv_inner(false)? {
+                if !waited {
+                    self.consume_wakeups()?;
+                }
                 return Ok(Some(m));
             }
             let remaining = remaining(deadline);
@@ -1227,7 +1251,8 @@ impl<S: Service> Transport for IpcTransport<S> {
                 remaining
             };
             match self.listener.timed_wait(|_| {}, slice) {
-                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Ok(_) => waited = true,
+                Err(ListenerWaitError::InterruptSignal) => waited = false,
                 Err(e) => return Err(wait_err(e)),
             }
             if handle_signals {
