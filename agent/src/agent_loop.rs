@@ -38,6 +38,12 @@ pub struct AgentArgs {
     /// Exit when the coordinator or world-server has been gone this long (ms).
     #[arg(long, default_value_t = 2000)]
     pub orphan_timeout_ms: u64,
+    /// Fault injection for tests: `crash-at:K` (abort at episode K's first turn),
+    /// `hang-at:K` (stop answering at episode K), `garbage` (send undecodable control
+    /// messages and out-of-range frames besides the real ones), `claim-id:J` (send
+    /// actions in module J's name too).
+    #[arg(long, hide = true)]
+    pub misbehave: Option<String>,
 }
 
 pub fn to_wire(c: &SparseCounts) -> WireCounts {
@@ -143,6 +149,9 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                         );
                         continue;
                     }
+                    if let Some(m) = &args.misbehave {
+                        misbehave(m, &mut t, me, e, step)?;
+                    }
                     if episode != Some(e) {
                         learner.begin_episode(beta);
                         episode = Some(e);
@@ -232,10 +241,116 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                         tracing::debug!(module = me, welcomed, "shutdown");
                         return Ok(());
                     }
+                    CoordinatorToAgent::DumpState { episode: e } => {
+                        let msg = dump_state(&learner, &rng, me, e);
+                        t.send_ctrl(
+                            Peer::Coordinator,
+                            &encode(Direction::AgentToCoordinator, &msg),
+                        )?;
+                    }
+                    CoordinatorToAgent::RestoreState { policy, rng: state } => {
+                        restore_state(&mut learner, &mut rng, &cfg, &policy, &state)?;
+                        let msg = AgentToCoordinator::Restored { module: me };
+                        t.send_ctrl(
+                            Peer::Coordinator,
+                            &encode(Direction::AgentToCoordinator, &msg),
+                        )?;
+                    }
                 }
             }
         }
     }
+}
+
+/// The learner's state for a checkpoint: its policy (as policy file bytes; between
+/// episodes that is all a GAPS learner holds) and its random generator.
+fn dump_state(
+    learner: &Learner,
+    rng: &shared::rng::Pcg64Mcg,
+    me: u32,
+    episode: u32,
+) -> AgentToCoordinator {
+    let note = format!("module {me} after {episode} episodes");
+    AgentToCoordinator::State {
+        module: me,
+        episode,
+        policy: learner
+            .policy
+            .to_file(learner.sampler.beta(), &note)
+            .to_bytes(),
+        rng: rng::save_state(rng),
+    }
+}
+
+/// Takes a checkpoint's policy and generator state (resume, restart); refuses a damaged
+/// or mismatched one.
+fn restore_state(
+    learner: &mut Learner,
+    rng: &mut shared::rng::Pcg64Mcg,
+    cfg: &RunConfig,
+    policy: &[u8],
+    state: &[u8],
+) -> Result<()> {
+    let name = "the coordinator's restored policy";
+    let f = shared::policy_file::PolicyFile::from_bytes(policy, name)?;
+    f.expect_shape(
+        cfg.observation,
+        learner.policy.as_dyn().actions() as u16,
+        name,
+    )?;
+    let restored = rng::load_state(state).context("the restored generator state is not one")?;
+    learner.policy = crate::AnyPolicy::from_file(&f, name)?;
+    let beta = learner.sampler.beta();
+    learner.sampler.invalidate(beta);
+    *rng = restored;
+    Ok(())
+}
+
+/// Test-only fault injection (`--misbehave`), at a turn of episode `e`.
+fn misbehave(how: &str, t: &mut IpcTransport, me: u32, e: u32, step: u32) -> Result<()> {
+    let (what, arg) = how.split_once(':').unwrap_or((how, ""));
+    let k: u32 = arg.parse().unwrap_or(0);
+    match what {
+        "crash-at" if e >= k => {
+            tracing::warn!(module = me, "misbehave: crashing");
+            std::process::abort();
+        }
+        "hang-at" if e >= k => {
+            tracing::warn!(module = me, "misbehave: hanging");
+            loop {
+                std::thread::sleep(Duration::from_secs(1));
+            }
+        }
+        "garbage" => {
+            t.send_ctrl(Peer::Coordinator, &[1, 2, 0, 0xff, 0xff, 0xff, 0xff, 0xff])?;
+            let mut f = AgentToWorld::Act {
+                module: me,
+                episode: e,
+                step,
+                action: 0,
+            }
+            .encode();
+            f.a = 200; // an action out of range
+            t.send_hot(Peer::World, &f)?;
+            f.module = u32::MAX; // a module out of range
+            f.a = 0;
+            t.send_hot(Peer::World, &f)?;
+            f.kind = 99; // an unknown kind
+            t.send_hot(Peer::World, &f)?;
+        }
+        "claim-id" if k != me => {
+            let f = AgentToWorld::Act {
+                module: k,
+                episode: e,
+                step,
+                action: 2,
+            }
+            .encode();
+            t.send_hot(Peer::World, &f)?;
+        }
+        _ => {}
+    }
+    Ok(())
 }
 
 fn send_updated(

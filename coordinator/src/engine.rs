@@ -258,6 +258,31 @@ impl Engine {
         }
     }
 
+    /// Every random generator's state (for checkpoints): each module's stream by id,
+    /// and the world's.
+    pub fn rng_states(&self) -> (Vec<Vec<u8>>, Vec<u8>) {
+        (
+            self.module_rngs.iter().map(rng::save_state).collect(),
+            rng::save_state(&self.world_rng),
+        )
+    }
+
+    /// Restores the generators saved by [`Engine::rng_states`].
+    pub fn set_rng_states(&mut self, modules: &[Vec<u8>], world: &[u8]) -> Result<(), String> {
+        if modules.len() != self.module_rngs.len() {
+            return Err(format!(
+                "{} module generator states for {} modules",
+                modules.len(),
+                self.module_rngs.len()
+            ));
+        }
+        let restored: Option<Vec<Pcg64Mcg>> = modules.iter().map(|m| rng::load_state(m)).collect();
+        self.module_rngs = restored.ok_or("a module generator state does not decode")?;
+        self.world_rng =
+            rng::load_state(world).ok_or("the world generator state does not decode")?;
+        Ok(())
+    }
+
     /// The policy to save: the pooled one, or module `id`'s.
     pub fn policy_of(&self, id: u32) -> &AnyPolicy {
         &self.learners[self.learner_index(id)].policy

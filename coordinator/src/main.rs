@@ -1,9 +1,10 @@
 //! `coordinator`: runs learning in-process, supervises the swarm, runs experiments.
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use coordinator::args::RunArgs;
 use coordinator::output::RunDir;
+use coordinator::train::CheckpointOptions;
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -17,6 +18,42 @@ struct Cli {
     command: Command,
 }
 
+/// Checkpoints and resuming.
+#[derive(clap::Args, Clone, Debug)]
+struct CheckpointArgs {
+    /// Write checkpoint.bin (policies, generator states, curve) every K episodes, and
+    /// at the end or a clean stop (Ctrl-C); 0: only then.
+    #[arg(long, default_value_t = 100, value_name = "K")]
+    checkpoint_every: u32,
+    /// Continue the run in DIR from its checkpoint.bin (its run.toml is the
+    /// configuration; the run options and --out are not used).
+    #[arg(long, value_name = "DIR")]
+    resume: Option<PathBuf>,
+}
+
+impl CheckpointArgs {
+    /// The run's configuration, output directory and checkpoint options.
+    fn resolve(
+        &self,
+        run: &RunArgs,
+        out: PathBuf,
+    ) -> Result<(shared::config::RunConfig, PathBuf, CheckpointOptions)> {
+        let opts = CheckpointOptions {
+            every: self.checkpoint_every,
+            resume: self.resume.is_some(),
+        };
+        match &self.resume {
+            Some(dir) => {
+                let p = dir.join("run.toml");
+                let cfg = shared::config::RunConfig::load(&p)
+                    .with_context(|| format!("--resume: loading {}", p.display()))?;
+                Ok((cfg, dir.clone(), opts))
+            }
+            None => Ok((run.to_config()?, out, opts)),
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Learn in-process (all modules in this process): fast, for many runs.
@@ -26,6 +63,8 @@ enum Command {
         /// Output directory: curve.csv, timings.csv, policy.bin, run.toml.
         #[arg(long, default_value = "runs/train")]
         out: PathBuf,
+        #[command(flatten)]
+        ck: CheckpointArgs,
     },
     /// Learn with the distributed swarm: a world-server process and one agent process
     /// per module, talking over iceoryx2 shared memory (the same results as `train` for
@@ -39,6 +78,22 @@ enum Command {
         /// The run's iceoryx2 namespace (default: a fresh unique id).
         #[arg(long)]
         run_id: Option<String>,
+        #[command(flatten)]
+        ck: CheckpointArgs,
+        /// What to do when an agent process dies or falls silent: leave its module in
+        /// the lattice as a passive block, start a new agent for it, or stop the run.
+        #[arg(long, value_enum, default_value = "restart")]
+        on_agent_failure: coordinator::swarm::OnAgentFailure,
+        /// How many times a module's agent may be restarted over the run.
+        #[arg(long, default_value_t = 3)]
+        restart_budget: u32,
+        /// An agent silent this long while it owes a message counts as failed (ms).
+        #[arg(long, default_value_t = 2000)]
+        agent_timeout_ms: u64,
+        /// Test-only fault injection: MODULE=SPEC passes `--misbehave SPEC` to that
+        /// module's first agent process (crash-at:K, hang-at:K, garbage, claim-id:J).
+        #[arg(long, hide = true, value_name = "MODULE=SPEC")]
+        agent_misbehave: Vec<String>,
     },
     /// Reproduce one of the seeds' experiments: parallel runs, CSVs and PNG plots.
     Experiment(coordinator::experiment::ExperimentArgs),
@@ -64,11 +119,35 @@ fn main() -> std::process::ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Swarm { run, out, run_id } => {
-            let cfg = run.to_config()?;
+        Command::Swarm {
+            run,
+            out,
+            run_id,
+            ck,
+            on_agent_failure,
+            restart_budget,
+            agent_timeout_ms,
+            agent_misbehave,
+        } => {
+            let mut misbehave = Vec::new();
+            for m in &agent_misbehave {
+                let (id, how) = m
+                    .split_once('=')
+                    .with_context(|| format!("--agent-misbehave {m}: expected MODULE=SPEC"))?;
+                let id: u32 = id
+                    .parse()
+                    .with_context(|| format!("--agent-misbehave {m}: bad module id"))?;
+                misbehave.push((id, how.to_string()));
+            }
+            let (cfg, out, checkpoints) = ck.resolve(&run, out)?;
             let dir = RunDir::create(&out)?;
             let opts = coordinator::swarm::SwarmOptions {
                 run_id,
+                checkpoints,
+                on_agent_failure,
+                restart_budget,
+                agent_timeout: std::time::Duration::from_millis(agent_timeout_ms),
+                misbehave,
                 ..Default::default()
             };
             let summary = coordinator::swarm::run_swarm(&cfg, &dir, &opts)?;
@@ -80,10 +159,10 @@ fn run(cli: Cli) -> Result<()> {
             println!("  outputs in {}", out.display());
             Ok(())
         }
-        Command::Train { run, out } => {
-            let cfg = run.to_config()?;
+        Command::Train { run, out, ck } => {
+            let (cfg, out, checkpoints) = ck.resolve(&run, out)?;
             let dir = RunDir::create(&out)?;
-            let summary = coordinator::train::train(&cfg, &dir)?;
+            let summary = coordinator::train::train_with(&cfg, &dir, &checkpoints)?;
             summary.print(&format!(
                 "train {} ({} modules)",
                 cfg.algorithm.name(),

@@ -35,13 +35,28 @@ impl RunDir {
     }
 }
 
-/// `curve.csv`'s text: a header, then one row per episode.
+/// `curve.csv`'s header: the engine's columns, then `event` (what went wrong in the
+/// episode, e.g. `agent-3-died:inert`; empty when nothing did).
+pub const CURVE_HEADER: &str = "episode,modules,reward,moves,failed,event";
+
+/// `curve.csv`'s text: a header, then one row per episode (no events).
 pub fn curve_csv(rows: &[EpisodeResult]) -> String {
+    curve_csv_events(rows, &[])
+}
+
+/// `curve.csv`'s text with the `event` column of each row (`events[i]` for row `i`;
+/// missing ones are empty).
+pub fn curve_csv_events(rows: &[EpisodeResult], events: &[String]) -> String {
     let mut s = String::with_capacity(rows.len() * 24 + 64);
-    s.push_str(EpisodeResult::CSV_HEADER);
+    s.push_str(CURVE_HEADER);
     s.push('\n');
-    for r in rows {
+    for (i, r) in rows.iter().enumerate() {
         s.push_str(&r.csv_row());
+        s.push(',');
+        if let Some(e) = events.get(i) {
+            // Events are our own words; keep the CSV plain whatever they say.
+            s.extend(e.chars().filter(|c| !matches!(c, ',' | '"' | '\n' | '\r')));
+        }
         s.push('\n');
     }
     s
@@ -49,9 +64,18 @@ pub fn curve_csv(rows: &[EpisodeResult]) -> String {
 
 /// Parses a `curve.csv` back (for experiments, plots and resumed runs).
 pub fn read_curve(path: &Path) -> Result<Vec<EpisodeResult>> {
-    let mut rdr =
-        csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(read_curve_events(path)?.0)
+}
+
+/// Parses a `curve.csv` back with its `event` column (empty where absent: curves written
+/// before the column existed read too).
+pub fn read_curve_events(path: &Path) -> Result<(Vec<EpisodeResult>, Vec<String>)> {
+    let mut rdr = csv::ReaderBuilder::new()
+        .flexible(true)
+        .from_path(path)
+        .with_context(|| format!("reading {}", path.display()))?;
     let mut out = Vec::new();
+    let mut events = Vec::new();
     for (i, rec) in rdr.records().enumerate() {
         let rec = rec.with_context(|| format!("{}: line {}", path.display(), i + 2))?;
         let field = |k: usize, name: &str| -> Result<&str> {
@@ -77,8 +101,9 @@ pub fn read_curve(path: &Path) -> Result<Vec<EpisodeResult>> {
                 .parse()
                 .with_context(|| parse_err("failed"))?,
         });
+        events.push(rec.get(5).unwrap_or("").to_string());
     }
-    Ok(out)
+    Ok((out, events))
 }
 
 /// Mean of the rewards of `rows`.

@@ -1,10 +1,15 @@
 //! `coordinator train`: a learning run with the in-process engine.
 
+use crate::checkpoint::{self, Checkpoint};
 use crate::engine::{Engine, EpisodeResult};
-use crate::output::{curve_csv, mean_reward, RunDir};
-use anyhow::Result;
+use crate::output::{curve_csv, curve_csv_events, mean_reward, RunDir};
+use agent::AnyPolicy;
+use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use shared::config::{Learning, RunConfig};
+use shared::policy_file::PolicyFile;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// A progress bar over `len` episodes that shows the smoothed reward.
@@ -126,24 +131,173 @@ pub fn write_outputs(
     Ok(())
 }
 
+/// Checkpoint options of a run (`--checkpoint-every`, `--resume`).
+#[derive(Clone, Debug)]
+pub struct CheckpointOptions {
+    /// Write a checkpoint every this many episodes (0: only at the end or a clean stop).
+    pub every: u32,
+    /// Continue the run whose directory holds this checkpoint.
+    pub resume: bool,
+}
+
+impl Default for CheckpointOptions {
+    fn default() -> Self {
+        CheckpointOptions {
+            every: 100,
+            resume: false,
+        }
+    }
+}
+
+/// Set when the user asks the run to stop (SIGINT / SIGTERM): the run then checkpoints
+/// and exits cleanly.
+pub fn stop_flag() -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    let spawned = std::thread::Builder::new()
+        .name("signals".into())
+        .spawn(move || {
+            let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            else {
+                return;
+            };
+            rt.block_on(async move {
+                let Ok(mut term) =
+                    tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+                else {
+                    return;
+                };
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+                f.store(true, Ordering::SeqCst);
+            });
+        });
+    if let Err(e) = spawned {
+        tracing::warn!(error = %e, "cannot watch for Ctrl-C; no checkpoint on interrupt");
+    }
+    flag
+}
+
+/// The engine's state as a checkpoint.
+pub fn engine_checkpoint(
+    cfg: &RunConfig,
+    engine: &Engine,
+    rows: &[EpisodeResult],
+    events: &[String],
+) -> Checkpoint {
+    let beta = engine.beta_at(engine.episode.saturating_sub(1));
+    let note = format!("checkpoint after {} episodes", engine.episode);
+    let (module_rngs, world_rng) = engine.rng_states();
+    Checkpoint {
+        config_toml: cfg.to_toml(),
+        episodes_done: engine.episode,
+        policies: engine
+            .learners
+            .iter()
+            .map(|l| l.policy.to_file(beta, &note).to_bytes())
+            .collect(),
+        module_rngs,
+        world_rng,
+        curve: checkpoint::rows_of(rows, events),
+    }
+}
+
+/// Puts a checkpoint's state into a fresh engine of the same run.
+pub fn restore_engine(engine: &mut Engine, ck: &Checkpoint, path: &str) -> Result<()> {
+    if ck.policies.len() != engine.learners.len() {
+        bail!(
+            "{path}: {} policies in the checkpoint, the run has {} learners",
+            ck.policies.len(),
+            engine.learners.len()
+        );
+    }
+    for (i, (l, bytes)) in engine.learners.iter_mut().zip(&ck.policies).enumerate() {
+        let name = format!("{path}: policy {i}");
+        let f = PolicyFile::from_bytes(bytes, &name)?;
+        let p = l.policy.as_dyn();
+        f.expect_shape(p.observation(), p.actions() as u16, &name)?;
+        l.policy = AnyPolicy::from_file(&f, &name)?;
+        let beta = l.sampler.beta();
+        l.sampler.invalidate(beta);
+    }
+    engine
+        .set_rng_states(&ck.module_rngs, &ck.world_rng)
+        .map_err(|e| anyhow::anyhow!("{path}: {e}"))?;
+    engine.episode = ck.episodes_done;
+    Ok(())
+}
+
 /// `coordinator train`.
 pub fn train(cfg: &RunConfig, dir: &RunDir) -> Result<Summary> {
+    train_with(cfg, dir, &CheckpointOptions::default())
+}
+
+/// `coordinator train` with checkpoints: every `ck.every` episodes, at the end and at a
+/// clean stop (Ctrl-C); with `ck.resume`, continues from `dir`'s checkpoint.
+pub fn train_with(cfg: &RunConfig, dir: &RunDir, ck: &CheckpointOptions) -> Result<Summary> {
     if cfg.algorithm == shared::config::Algorithm::Igaps {
+        if ck.resume {
+            bail!("--resume is not implemented for IGAPS runs");
+        }
         return crate::igaps::train_igaps(cfg, dir);
     }
+    let stop = stop_flag();
+    let ck_path = dir.path(checkpoint::FILE_NAME);
+    let mut engine = Engine::new(cfg)?;
+    let (mut rows, mut events) = (Vec::new(), Vec::new());
+    if ck.resume {
+        let name = ck_path.display().to_string();
+        let c = Checkpoint::load(&ck_path)?;
+        c.expect_run(&cfg.to_toml(), engine.modules(), &name)?;
+        restore_engine(&mut engine, &c, &name)?;
+        (rows, events) = c.rows();
+        tracing::info!(episodes_done = c.episodes_done, "resumed from {name}");
+    } else {
+        dir.write("run.toml", cfg.to_toml().as_bytes())?;
+    }
+    let save = |engine: &Engine, rows: &[EpisodeResult], events: &[String]| -> Result<()> {
+        engine_checkpoint(cfg, engine, rows, events)
+            .save(&ck_path)
+            .context("writing the checkpoint")?;
+        dir.write("curve.csv", curve_csv_events(rows, events).as_bytes())
+    };
     let pb = progress_bar(u64::from(cfg.episodes), cfg.algorithm.name());
+    pb.set_position(u64::from(engine.episode));
     let t0 = Instant::now();
-    let (engine, rows) = run_engine(cfg, |r, rows| {
+    while engine.episode < cfg.episodes {
+        if stop.load(Ordering::SeqCst) {
+            pb.finish_and_clear();
+            save(&engine, &rows, &events)?;
+            bail!(
+                "interrupted after {} episodes; checkpoint written, continue with --resume {}",
+                engine.episode,
+                dir.dir.display()
+            );
+        }
+        let r = engine.run_episode();
+        rows.push(r);
+        events.push(String::new());
         pb.inc(1);
         if r.episode % 16 == 0 || r.episode + 1 == cfg.episodes {
             pb.set_message(format!(
                 "reward (mean of last 100) {:.2}",
-                smoothed(rows, 100)
+                smoothed(&rows, 100)
             ));
         }
-    })?;
+        if ck.every > 0 && engine.episode % ck.every == 0 && engine.episode < cfg.episodes {
+            save(&engine, &rows, &events)?;
+        }
+    }
     pb.finish_and_clear();
     let seconds = t0.elapsed().as_secs_f64();
     write_outputs(dir, cfg, &engine, &rows, seconds)?;
+    dir.write("curve.csv", curve_csv_events(&rows, &events).as_bytes())?;
+    engine_checkpoint(cfg, &engine, &rows, &events)
+        .save(&ck_path)
+        .context("writing the final checkpoint")?;
     Ok(Summary::of(&rows, seconds))
 }

@@ -80,7 +80,7 @@ fn train_is_deterministic_and_writes_its_files() {
     let cb = std::fs::read(s.join("b/curve.csv")).expect("curve b");
     assert_eq!(ca, cb, "same seed, same curve.csv");
     let text = String::from_utf8(ca).expect("utf-8");
-    assert!(text.starts_with("episode,modules,reward,moves,failed\n"));
+    assert!(text.starts_with("episode,modules,reward,moves,failed,event\n"));
     assert_eq!(text.lines().count(), 61);
     for f in ["policy.bin", "run.toml", "timings.csv"] {
         assert!(s.join(&format!("a/{f}")).exists(), "{f} written");

@@ -59,7 +59,7 @@ fn fig2a_writes_runs_summary_tests_and_a_plot() {
     let curve = std::fs::read_to_string(out.join("igaps-6/run-01/curve.csv")).expect("curve");
     assert_eq!(
         curve.lines().next(),
-        Some("episode,modules,reward,moves,failed")
+        Some("episode,modules,reward,moves,failed,event")
     );
     assert_eq!(curve.lines().count(), 151);
     assert!(out.join("igaps-6/run-01/stages.csv").exists());

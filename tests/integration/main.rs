@@ -3,4 +3,5 @@
 
 mod cli;
 mod experiment;
+mod reliability;
 mod swarm;

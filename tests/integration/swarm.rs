@@ -5,7 +5,7 @@ use integration_tests::{run, unique, Scratch};
 use shared::transport::{ipc, SwarmLayout};
 
 /// The processes still running whose command line mentions `needle`.
-fn processes_with(needle: &str) -> Vec<String> {
+pub(crate) fn processes_with(needle: &str) -> Vec<String> {
     let mut out = Vec::new();
     let Ok(dir) = std::fs::read_dir("/proc") else {
         return out;
@@ -29,7 +29,7 @@ fn processes_with(needle: &str) -> Vec<String> {
 }
 
 /// Nothing of run `run_id` is left: no process, no iceoryx2 file.
-fn assert_nothing_left(run_id: &str) {
+pub(crate) fn assert_nothing_left(run_id: &str) {
     let procs = processes_with(run_id);
     assert!(procs.is_empty(), "processes left behind: {procs:#?}");
     let files = ipc::run_resources(&SwarmLayout::new(run_id, 1, 4096)).expect("list resources");
@@ -140,6 +140,8 @@ fn a_killed_agent_stops_the_run_cleanly() {
             &out,
             "--run-id",
             &run_id,
+            "--on-agent-failure",
+            "abort",
         ])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())

@@ -51,6 +51,8 @@ struct World {
     turn_timeout: Duration,
     /// Requests the world refused (wrong id, wrong turn, bad action).
     refused: u64,
+    /// Modules whose agent failed: passive blocks that get no turns.
+    inert: Vec<bool>,
 }
 
 pub fn serve(args: &ServeArgs) -> Result<()> {
@@ -86,6 +88,7 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
         order: (0..n).collect(),
         turn_timeout: Duration::from_millis(args.turn_timeout_ms),
         refused: 0,
+        inert: vec![false; n as usize],
         cfg,
     };
     loop {
@@ -119,6 +122,7 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
                         )?;
                     }
                     Ok(CoordinatorToWorld::Shutdown) => return Ok(()),
+                    Ok(other) => w.control(other)?,
                     Err(e) => bail!("bad control message from the coordinator: {e}"),
                 }
             }
@@ -180,6 +184,9 @@ impl World {
             rng::shuffle(&mut self.rng, &mut self.order);
             for k in 0..n as usize {
                 let id = self.order[k];
+                if self.inert[id as usize] {
+                    continue;
+                }
                 let observation = self.lattice.observe(id, model);
                 let turn = WorldToAgent::YourTurn {
                     module: id,
@@ -189,7 +196,9 @@ impl World {
                     beta,
                 };
                 self.t.send_hot(Peer::Agent(id), &turn.encode())?;
-                let action = self.await_act(id, episode, step)?;
+                let Some(action) = self.await_act_or_inert(id, episode, step)? else {
+                    continue;
+                };
                 requests += 1;
                 let action = self.cfg.actions.lattice_action(action as usize);
                 if self.lattice.try_move(id, action) {
@@ -336,6 +345,55 @@ impl World {
         })
     }
 
+    /// Control messages between episodes beyond start and stop: checkpoints of the
+    /// world's generator, and modules made inert or active.
+    fn control(&mut self, m: CoordinatorToWorld) -> Result<()> {
+        match m {
+            CoordinatorToWorld::DumpRng => self.send_rng(),
+            CoordinatorToWorld::RestoreRng { rng: state } => {
+                self.rng = rng::load_state(&state)
+                    .context("the coordinator sent a generator state that is not one")?;
+                self.send_rng()
+            }
+            CoordinatorToWorld::SetInert { module, inert } => {
+                match self.inert.get_mut(module as usize) {
+                    Some(slot) => *slot = inert,
+                    None => {
+                        self.refused += 1;
+                        tracing::warn!(module, "inert flag for an unknown module refused");
+                    }
+                }
+                Ok(())
+            }
+            other => {
+                tracing::warn!(?other, "unexpected control message ignored");
+                Ok(())
+            }
+        }
+    }
+
+    fn send_rng(&mut self) -> Result<()> {
+        let msg = WorldToCoordinator::Rng {
+            rng: rng::save_state(&self.rng),
+        };
+        self.t.send_ctrl(
+            Peer::Coordinator,
+            &encode(Direction::WorldToCoordinator, &msg),
+        )?;
+        Ok(())
+    }
+
+    /// Module `id`'s action, or `None` if it became inert while the world waited (its
+    /// agent failed: the coordinator said so, or it stayed silent past the turn timeout
+    /// while the coordinator is there to hear about it).
+    fn await_act_or_inert(&mut self, id: u32, episode: u32, step: u32) -> Result<Option<u8>> {
+        match self.await_act(id, episode, step) {
+            Ok(a) => Ok(Some(a)),
+            Err(e) if e.downcast_ref::<InertNow>().is_some() => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+
     /// Waits for module `id`'s action for (episode, step); refuses and counts any other
     /// request (another id speaking out of turn, a stale step, a bad action).
     fn await_act(&mut self, id: u32, episode: u32, step: u32) -> Result<u8> {
@@ -344,6 +402,27 @@ impl World {
             let Some(msg) = self.t.recv(Duration::from_millis(200))? else {
                 if started.elapsed() > self.turn_timeout {
                     let alive = self.t.peer_alive(Peer::Agent(id))?;
+                    if self.t.peer_alive(Peer::Coordinator)? {
+                        // The coordinator decides (kill and restart, inert, or abort);
+                        // meanwhile the module is a passive block.
+                        tracing::warn!(
+                            id,
+                            episode,
+                            step,
+                            alive,
+                            "agent silent past the turn timeout; inert"
+                        );
+                        let msg = WorldToCoordinator::AgentSilent {
+                            module: id,
+                            episode,
+                        };
+                        self.t.send_ctrl(
+                            Peer::Coordinator,
+                            &encode(Direction::WorldToCoordinator, &msg),
+                        )?;
+                        self.inert[id as usize] = true;
+                        bail!(InertNow);
+                    }
                     bail!(
                         "agent {id} did not act in episode {episode} step {step} within {:?} ({})",
                         self.turn_timeout,
@@ -380,6 +459,14 @@ impl World {
                         Ok(CoordinatorToWorld::Shutdown) => {
                             bail!("shut down by the coordinator mid-episode")
                         }
+                        Ok(CoordinatorToWorld::SetInert { module, inert })
+                            if (module as usize) < self.inert.len() =>
+                        {
+                            self.inert[module as usize] = inert;
+                            if inert && module == id {
+                                bail!(InertNow);
+                            }
+                        }
                         Ok(other) => tracing::warn!(?other, "control message mid-episode ignored"),
                         Err(e) => bail!("bad control message from the coordinator: {e}"),
                     }
@@ -388,3 +475,15 @@ impl World {
         }
     }
 }
+
+/// Raised inside `await_act` when the awaited module was made inert.
+#[derive(Debug)]
+struct InertNow;
+
+impl std::fmt::Display for InertNow {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("the module was made inert")
+    }
+}
+
+impl std::error::Error for InertNow {}

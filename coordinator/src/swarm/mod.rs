@@ -4,4 +4,4 @@
 pub mod driver;
 pub mod supervisor;
 
-pub use driver::{run_swarm, SwarmOptions};
+pub use driver::{run_swarm, OnAgentFailure, SwarmOptions};

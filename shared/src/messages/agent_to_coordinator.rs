@@ -25,4 +25,14 @@ pub enum AgentToCoordinator {
     Saved { module: u32, path: String },
     /// Something went wrong on my side.
     Problem { module: u32, message: String },
+    /// My learner's state (answer to `DumpState`): my policy as policy file bytes and my
+    /// random generator's state.
+    State {
+        module: u32,
+        episode: u32,
+        policy: Vec<u8>,
+        rng: Vec<u8>,
+    },
+    /// I took the state of a `RestoreState`.
+    Restored { module: u32 },
 }

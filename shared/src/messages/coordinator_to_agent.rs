@@ -31,4 +31,9 @@ pub enum CoordinatorToAgent {
     },
     /// Stop.
     Shutdown,
+    /// Checkpoint: send me your learner's state after `episode` episodes (answer `State`).
+    DumpState { episode: u32 },
+    /// Resume or restart: take this policy (policy file bytes) and random generator
+    /// state (`shared::rng::save_state`) as yours (answer `Restored`).
+    RestoreState { policy: Vec<u8>, rng: Vec<u8> },
 }

@@ -15,4 +15,12 @@ pub enum CoordinatorToWorld {
     },
     /// Stop: the run is over (or aborted).
     Shutdown,
+    /// Checkpoint: send me your random generator's state (answer `Rng`).
+    DumpRng,
+    /// Resume: take this random generator state (answer `Rng` with it).
+    RestoreRng { rng: Vec<u8> },
+    /// Module `module`'s agent failed (`inert = true`): from now on (also mid-episode) the
+    /// module is a passive block, it keeps its cell but gets no turns; or it is back.
+    /// No answer.
+    SetInert { module: u32, inert: bool },
 }

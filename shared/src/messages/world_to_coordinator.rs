@@ -18,4 +18,8 @@ pub enum WorldToCoordinator {
     },
     /// The world-server refused something (a bad request from an agent) or failed.
     Problem { message: String },
+    /// My random generator's state (answer to `DumpRng` and `RestoreRng`).
+    Rng { rng: Vec<u8> },
+    /// Agent `module` did not answer its turn in time; I now treat it as inert.
+    AgentSilent { module: u32, episode: u32 },
 }

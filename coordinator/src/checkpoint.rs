@@ -1,0 +1,323 @@
+//! Checkpoints of a run: every policy, every random generator's state (each module's
+//! stream and the world's) and the curve so far, after a whole number of episodes, in one
+//! versioned, checksummed file written atomically (`checkpoint.bin` in the run directory).
+//!
+//! Learner state: between episodes a GAPS learner is its parameters (the counters restart
+//! at each episode, the sampler's cache is rebuilt from the parameters and the episode's
+//! beta, which the schedule gives from the episode number), so the policies are all of it.
+//!
+//! Layout: the 8-byte magic `SRMRCKP\0`, the format version (u16 LE), the body length
+//! (u64 LE), the body (bincode 2 of [`Checkpoint`]) and the CRC-32 of the body (u32 LE).
+
+use crate::engine::EpisodeResult;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+pub const MAGIC: &[u8; 8] = b"SRMRCKP\0";
+pub const FORMAT_VERSION: u16 = 1;
+/// The file name of a run's checkpoint in its directory.
+pub const FILE_NAME: &str = "checkpoint.bin";
+
+/// One row of the curve, as saved.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    pub episode: u32,
+    pub modules: u32,
+    pub reward: f64,
+    pub moves: u64,
+    pub failed: u64,
+    /// The `event` column (empty when nothing happened).
+    pub event: String,
+}
+
+/// A run's state after `episodes_done` episodes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// The run's configuration (`run.toml` text): a resumed run must be the same run.
+    pub config_toml: String,
+    /// Episodes done (the next episode's index).
+    pub episodes_done: u32,
+    /// Policy files' bytes (`shared::policy_file` format): one (pooled) or one per module.
+    pub policies: Vec<Vec<u8>>,
+    /// Each module's random stream (`shared::rng::save_state`), by module id.
+    pub module_rngs: Vec<Vec<u8>>,
+    /// The world's random stream.
+    pub world_rng: Vec<u8>,
+    /// The curve so far, one row per episode done.
+    pub curve: Vec<Row>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: cannot write: {source}")]
+    Write {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: not a checkpoint (bad magic)")]
+    BadMagic { path: String },
+    #[error("{path}: checkpoint format version {found}, this build reads version {expected}")]
+    Version {
+        path: String,
+        found: u16,
+        expected: u16,
+    },
+    #[error("{path}: truncated or damaged ({detail})")]
+    Damaged { path: String, detail: String },
+    #[error("{path}: {detail}")]
+    Mismatch { path: String, detail: String },
+}
+
+impl Checkpoint {
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let body =
+            bincode::serde::encode_to_vec(self, bincode::config::standard()).unwrap_or_default();
+        let mut out = Vec::with_capacity(body.len() + 22);
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        out.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        out.extend_from_slice(&body);
+        out.extend_from_slice(&crc32fast::hash(&body).to_le_bytes());
+        out
+    }
+
+    /// Parses a checkpoint's bytes; `path` names it in errors. Checks the header, the
+    /// checksum, and that its parts are consistent (generator states of the right size,
+    /// policies that decode, one curve row per episode done).
+    pub fn from_bytes(bytes: &[u8], path: &str) -> Result<Checkpoint, CheckpointError> {
+        let damaged = |detail: String| CheckpointError::Damaged {
+            path: path.to_string(),
+            detail,
+        };
+        if bytes.len() < 8 || &bytes[..8] != MAGIC {
+            return Err(CheckpointError::BadMagic {
+                path: path.to_string(),
+            });
+        }
+        if bytes.len() < 18 {
+            return Err(damaged("header cut short".into()));
+        }
+        let version = u16::from_le_bytes([bytes[8], bytes[9]]);
+        if version != FORMAT_VERSION {
+            return Err(CheckpointError::Version {
+                path: path.to_string(),
+                found: version,
+                expected: FORMAT_VERSION,
+            });
+        }
+        let mut len8 = [0u8; 8];
+        len8.copy_from_slice(&bytes[10..18]);
+        let len = u64::from_le_bytes(len8);
+        let rest = &bytes[18..];
+        if (rest.len() as u64) != len.saturating_add(4) {
+            return Err(damaged(format!(
+                "body should be {len} bytes plus checksum, file has {}",
+                rest.len()
+            )));
+        }
+        let (body, crc) = rest.split_at(len as usize);
+        let crc = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
+        if crc32fast::hash(body) != crc {
+            return Err(damaged("checksum mismatch".into()));
+        }
+        let cfg = bincode::config::standard().with_limit::<{ 1 << 30 }>();
+        let (c, used): (Checkpoint, usize) = bincode::serde::decode_from_slice(body, cfg)
+            .map_err(|e| damaged(format!("body does not decode: {e}")))?;
+        if used != body.len() {
+            return Err(damaged("trailing bytes in body".into()));
+        }
+        let mismatch = |detail: String| CheckpointError::Mismatch {
+            path: path.to_string(),
+            detail,
+        };
+        for (i, s) in c.module_rngs.iter().chain([&c.world_rng]).enumerate() {
+            if shared::rng::load_state(s).is_none() {
+                return Err(mismatch(format!("generator state {i} is not one")));
+            }
+        }
+        for (i, p) in c.policies.iter().enumerate() {
+            shared::policy_file::PolicyFile::from_bytes(p, &format!("{path}: policy {i}"))
+                .map_err(|e| mismatch(e.to_string()))?;
+        }
+        if c.curve.len() != c.episodes_done as usize
+            || c.curve
+                .iter()
+                .enumerate()
+                .any(|(i, r)| r.episode != i as u32)
+        {
+            return Err(mismatch(format!(
+                "{} curve rows for {} episodes done",
+                c.curve.len(),
+                c.episodes_done
+            )));
+        }
+        Ok(c)
+    }
+
+    /// Writes atomically (temporary file, fsync, rename): a crash mid-write leaves the
+    /// previous checkpoint whole.
+    pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
+        shared::policy_file::write_atomic(path, &self.to_bytes()).map_err(|source| {
+            CheckpointError::Write {
+                path: path.display().to_string(),
+                source,
+            }
+        })
+    }
+
+    pub fn load(path: &Path) -> Result<Checkpoint, CheckpointError> {
+        let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_bytes(&bytes, &path.display().to_string())
+    }
+
+    /// Refuses to resume a run with another configuration or robot size.
+    pub fn expect_run(
+        &self,
+        config_toml: &str,
+        modules: u32,
+        path: &str,
+    ) -> Result<(), CheckpointError> {
+        if self.config_toml != config_toml {
+            return Err(CheckpointError::Mismatch {
+                path: path.to_string(),
+                detail:
+                    "the checkpoint is of a run with another configuration (compare its run.toml)"
+                        .into(),
+            });
+        }
+        if self.module_rngs.len() != modules as usize {
+            return Err(CheckpointError::Mismatch {
+                path: path.to_string(),
+                detail: format!(
+                    "the checkpoint has {} module streams, the run {modules} modules",
+                    self.module_rngs.len()
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// The curve so far, as the engine's rows and their events.
+    pub fn rows(&self) -> (Vec<EpisodeResult>, Vec<String>) {
+        self.curve
+            .iter()
+            .map(|r| {
+                (
+                    EpisodeResult {
+                        episode: r.episode,
+                        modules: r.modules,
+                        reward: r.reward,
+                        moves: r.moves,
+                        failed: r.failed,
+                    },
+                    r.event.clone(),
+                )
+            })
+            .unzip()
+    }
+}
+
+/// The saved form of a curve.
+pub fn rows_of(rows: &[EpisodeResult], events: &[String]) -> Vec<Row> {
+    rows.iter()
+        .enumerate()
+        .map(|(i, r)| Row {
+            episode: r.episode,
+            modules: r.modules,
+            reward: r.reward,
+            moves: r.moves,
+            failed: r.failed,
+            event: events.get(i).cloned().unwrap_or_default(),
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn sample() -> Checkpoint {
+        let policy = agent::AnyPolicy::Table(agent::policy::TablePolicy::zeros(
+            shared::ObservationModel::VonNeumann,
+            shared::Action::COUNT,
+        ));
+        Checkpoint {
+            config_toml: "seed = 1\n".into(),
+            episodes_done: 2,
+            policies: vec![policy.to_file(0.5, "test").to_bytes()],
+            module_rngs: (0..3)
+                .map(|i| {
+                    shared::rng::save_state(&shared::rng::stream(1, shared::rng::Stream::Module(i)))
+                })
+                .collect(),
+            world_rng: shared::rng::save_state(&shared::rng::stream(1, shared::rng::Stream::World)),
+            curve: (0..2)
+                .map(|e| Row {
+                    episode: e,
+                    modules: 3,
+                    reward: 0.5,
+                    moves: 4,
+                    failed: 1,
+                    event: String::new(),
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn round_trips_and_refuses_damage() {
+        let c = sample();
+        let b = c.to_bytes();
+        assert_eq!(Checkpoint::from_bytes(&b, "x").expect("decodes"), c);
+        for cut in [0, 5, 12, b.len() - 1] {
+            assert!(
+                Checkpoint::from_bytes(&b[..cut], "x").is_err(),
+                "cut at {cut}"
+            );
+        }
+        let mut flipped = b.clone();
+        flipped[30] ^= 0x40;
+        assert!(matches!(
+            Checkpoint::from_bytes(&flipped, "x"),
+            Err(CheckpointError::Damaged { .. })
+        ));
+        let mut v = b.clone();
+        v[8] = 9;
+        assert!(matches!(
+            Checkpoint::from_bytes(&v, "x"),
+            Err(CheckpointError::Version { found: 9, .. })
+        ));
+        assert!(matches!(
+            Checkpoint::from_bytes(b"SRMRPOL\0rest", "x"),
+            Err(CheckpointError::BadMagic { .. })
+        ));
+        assert!(c.expect_run("seed = 2\n", 3, "x").is_err());
+        assert!(c.expect_run("seed = 1\n", 4, "x").is_err());
+        assert!(c.expect_run("seed = 1\n", 3, "x").is_ok());
+    }
+
+    proptest! {
+        #[test]
+        fn decoder_never_panics_on_garbage(bytes in prop::collection::vec(any::<u8>(), 0..300)) {
+            let _ = Checkpoint::from_bytes(&bytes, "garbage");
+        }
+
+        #[test]
+        fn decoder_never_panics_on_damaged_checkpoints(at in 0usize..400, byte: u8, cut in 0usize..400) {
+            let mut b = sample().to_bytes();
+            let i = at % b.len();
+            b[i] = byte;
+            b.truncate(cut.max(i + 1).min(b.len()));
+            let _ = Checkpoint::from_bytes(&b, "damaged");
+        }
+    }
+}
