@@ -20,6 +20,7 @@ QUICK=${QUICK:-0}
 echo "== machine"
 echo "$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(nproc) cores, $(free -g | awk '/Mem:/{print $2}') GiB, Linux $(uname -r), $(rustc --version)"
 
+echo "load average at start: $(cut -d" " -f1-3 /proc/loadavg) (other work on the machine skews wall-clock figures)"
 echo "== build (release)"
 cargo build --release --workspace --bins -q
 cargo build --release -p shared --example ipc_pingpong -q
