@@ -1016,10 +1016,26 @@ impl<S: Service> IpcTransport<S> {
     /// Whether a live iceoryx2 node named after `peer` exists in this run
     /// (false if it never started, exited, or was killed).
     pub fn peer_alive(&self, peer: Peer) -> Result<bool, TransportError> {
+        // Stops at the first live node of that name, and copies no names (idle
+        // agents call this every few hundred ms; a run has N + 2 nodes).
         let name = peer.name();
-        Ok(list_nodes_with::<S>(self.node.config())?
-            .iter()
-            .any(|n| n.name == name && n.state == NodeLiveness::Alive))
+        let mut found = false;
+        Node::<S>::list(self.node.config(), |state| {
+            if let NodeState::Alive(v) = &state {
+                if v.details()
+                    .as_ref()
+                    .is_some_and(|d| d.name().as_str() == name)
+                {
+                    found = true;
+                    return CallbackProgression::Stop;
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| TransportError::NodeList {
+            reason: format!("{e:?}"),
+        })?;
+        Ok(found)
     }
 
     /// Copies everything delivered so far out of both subscribers (releasing
