@@ -41,7 +41,7 @@ pub struct AgentArgs {
     /// Fault injection for tests: `crash-at:K` (abort at episode K's first turn),
     /// `hang-at:K` (stop answering at episode K), `garbage` (send undecodable control
     /// messages and out-of-range frames besides the real ones), `claim-id:J` (send
-    /// actions in module J's name too).
+    /// actions in module J's name too), `old-protocol` (say hello in protocol version 1).
     #[arg(long, hide = true)]
     pub misbehave: Option<String>,
 }
@@ -105,10 +105,12 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
         module: me,
         pid: std::process::id(),
     };
-    t.send_ctrl(
-        Peer::Coordinator,
-        &encode(Direction::AgentToCoordinator, &hello),
-    )?;
+    let mut hello = encode(Direction::AgentToCoordinator, &hello);
+    if args.misbehave.as_deref() == Some("old-protocol") {
+        // Test-only: speak as a build of protocol version 1 would.
+        hello[1..3].copy_from_slice(&1u16.to_le_bytes());
+    }
+    t.send_ctrl(Peer::Coordinator, &hello)?;
 
     let beta0 = cfg.beta.at(0, cfg.episodes);
     let mut learner = Learner::new(policy, cfg.alpha, beta0);

@@ -473,3 +473,76 @@ fn damaged_checkpoints_are_refused_with_a_clear_error() {
         .fails()
         .stderr_has("another configuration");
 }
+
+#[test]
+fn an_agent_of_another_protocol_version_is_refused_at_registration() {
+    let (r, _s) = misbehaving("rel-proto", "2=old-protocol", "restart", "5");
+    r.fails()
+        .stderr_has("speaks another protocol")
+        .stderr_has("version 1");
+}
+
+#[test]
+fn an_independent_swarm_resumed_after_sigkill_equals_the_engine() {
+    let s = Scratch::new("rel-indep");
+    let run_id = unique("relind");
+    let engine = s.join("engine");
+    let cut = s.join("cut");
+    let (e, c) = (engine.display().to_string(), cut.display().to_string());
+    let run_args = [
+        "--modules",
+        "4",
+        "--episodes",
+        "300",
+        "--steps",
+        "20",
+        "--seed",
+        "6",
+        "--learning",
+        "independent",
+    ];
+    run(
+        "coordinator",
+        &[&["train", "--out", &e][..], &run_args].concat(),
+    )
+    .ok();
+    let mut child = start(
+        &[
+            &[
+                "swarm",
+                "--out",
+                &c,
+                "--run-id",
+                &run_id,
+                "--checkpoint-every",
+                "20",
+            ][..],
+            &run_args,
+        ]
+        .concat(),
+    );
+    wait_for("a swarm checkpoint", 60, || {
+        cut.join("checkpoint.bin").exists()
+    });
+    child.kill().expect("SIGKILL the coordinator");
+    child.wait().expect("wait");
+    wait_for("the orphaned processes to exit", 20, || {
+        processes_with(&run_id).is_empty()
+    });
+    run(
+        "coordinator",
+        &["swarm", "--resume", &c, "--run-id", &run_id],
+    )
+    .ok();
+    assert_eq!(curve(&engine), curve(&cut));
+    for id in 0..4 {
+        let p = format!("policies/module-{id}.bin");
+        let load = |d: &std::path::Path| {
+            shared::policy_file::PolicyFile::load(&d.join(&p))
+                .expect("policy")
+                .params
+        };
+        assert_eq!(load(&engine), load(&cut), "{p}");
+    }
+    assert_nothing_left(&run_id);
+}
