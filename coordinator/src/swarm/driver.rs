@@ -254,7 +254,7 @@ impl Driver {
         Ok(())
     }
 
-    fn to_agent(&mut self, i: u32, msg: &CoordinatorToAgent) -> Result<()> {
+    fn tell_agent(&mut self, i: u32, msg: &CoordinatorToAgent) -> Result<()> {
         self.t
             .send_ctrl(Peer::Agent(i), &encode(Direction::CoordinatorToAgent, msg))
             .with_context(|| format!("sending to agent {i}"))
@@ -296,7 +296,7 @@ impl Driver {
                     }
                     agents[module as usize] = true;
                     left -= 1;
-                    self.to_agent(module, &CoordinatorToAgent::Welcome)?;
+                    self.tell_agent(module, &CoordinatorToAgent::Welcome)?;
                 }
                 Up::Died(i, why) => bail!("agent {i} died during start-up ({why})"),
                 Up::World(m) => {
@@ -548,7 +548,7 @@ impl Driver {
             .cloned()
             .context("the checkpoint lacks a policy")?;
             let rng = ck.module_rngs[i as usize].clone();
-            self.to_agent(i, &CoordinatorToAgent::RestoreState { policy, rng })?;
+            self.tell_agent(i, &CoordinatorToAgent::RestoreState { policy, rng })?;
         }
         let got = self.collect("the agents to restore their state", |m| match m {
             AgentToCoordinator::Restored { module } => Ok((module, ())),
@@ -631,14 +631,14 @@ impl Driver {
                 None => {}
             }
         }
-        self.to_agent(i, &CoordinatorToAgent::Welcome)?;
+        self.tell_agent(i, &CoordinatorToAgent::Welcome)?;
         // The policy: pooled, the live pooled one (from any living agent); else the last
         // checkpoint's, else the initial one. The stream: the last checkpoint's.
         let mut policy = None;
         if cfg.learning == Learning::Pooled {
             let live = self.living().find(|&j| j != i);
             if let Some(j) = live {
-                self.to_agent(j, &CoordinatorToAgent::DumpState { episode: 0 })?;
+                self.tell_agent(j, &CoordinatorToAgent::DumpState { episode: 0 })?;
                 let st = self.collect_one(j, "a live agent's state")?;
                 policy = st.map(|(p, _)| p);
             }
@@ -665,7 +665,7 @@ impl Driver {
                 ))
             });
         self.dead[i as usize] = false;
-        self.to_agent(i, &CoordinatorToAgent::RestoreState { policy, rng })?;
+        self.tell_agent(i, &CoordinatorToAgent::RestoreState { policy, rng })?;
         let got = self.collect_one_restored(i)?;
         if !got {
             bail!("restarted agent {i} did not restore its state");
@@ -751,7 +751,7 @@ impl Driver {
                 beta,
                 note: note.clone(),
             };
-            self.to_agent(i, &msg)?;
+            self.tell_agent(i, &msg)?;
             asked.push(i);
         }
         let got = self.collect_from(&asked, "the agents to save their policies", |m| match m {
