@@ -117,17 +117,24 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
     let mut rng = rng::stream(cfg.seed, Stream::Module(me));
     let mut episode: Option<u32> = None;
     let mut last_heard = Instant::now();
+    let mut last_check = Instant::now();
     let orphan = Duration::from_millis(args.orphan_timeout_ms);
     let mut welcomed = false;
     let mut moved = 0u64;
     let mut clock = rng::stream(cfg.seed, Stream::Aux(0x434C_4F43_0000_0000 | u64::from(me)));
     loop {
-        let Some(msg) = t.recv(Duration::from_millis(250))? else {
+        let Some(msg) = t.recv(Duration::from_millis(500))? else {
             // Orphan guard: if the coordinator (or, once an episode has run, the
             // world-server) is gone, leave. Before the first turn the world-server may
-            // still be starting.
+            // still be starting. Listing the run's nodes costs a directory scan, so an
+            // idle agent looks only after `orphan` of silence and then at most every
+            // half `orphan` (this is what keeps an idle agent's CPU low).
+            if last_heard.elapsed() <= orphan || last_check.elapsed() < orphan / 2 {
+                continue;
+            }
+            last_check = Instant::now();
             let world_gone = episode.is_some() && !t.peer_alive(Peer::World)?;
-            if last_heard.elapsed() > orphan && (world_gone || !t.peer_alive(Peer::Coordinator)?) {
+            if world_gone || !t.peer_alive(Peer::Coordinator)? {
                 tracing::warn!(module = me, "coordinator or world-server gone; exiting");
                 bail!("orphaned: the coordinator or the world-server went away");
             }

@@ -92,7 +92,9 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
         cfg,
     };
     loop {
-        let Some(msg) = w.t.recv(Duration::from_millis(500))? else {
+        let Some(msg) = w.t.recv(Duration::from_millis(1000))? else {
+            // Between episodes: is the coordinator still there? (once a second: listing
+            // the run's nodes is a directory scan)
             if !w.t.peer_alive(Peer::Coordinator)? {
                 bail!("orphaned: the coordinator went away");
             }
