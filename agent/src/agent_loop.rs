@@ -118,18 +118,24 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
     let mut episode: Option<u32> = None;
     let mut last_heard = Instant::now();
     let mut last_check = Instant::now();
+    let parent = std::os::unix::process::parent_id();
     let orphan = Duration::from_millis(args.orphan_timeout_ms);
     let mut welcomed = false;
     let mut moved = 0u64;
     let mut clock = rng::stream(cfg.seed, Stream::Aux(0x434C_4F43_0000_0000 | u64::from(me)));
     loop {
         let Some(msg) = t.recv(Duration::from_millis(500))? else {
-            // Orphan guard: if the coordinator (or, once an episode has run, the
-            // world-server) is gone, leave. Before the first turn the world-server may
-            // still be starting. Listing the run's nodes costs a directory scan, so an
-            // idle agent looks only after `orphan` of silence and then at most every
-            // half `orphan` (this is what keeps an idle agent's CPU low).
-            if last_heard.elapsed() <= orphan || last_check.elapsed() < orphan / 2 {
+            // Orphan guard. The coordinator is this process's parent: if it dies, the
+            // parent id changes, which one system call tells. Listing the run's nodes
+            // (to see the world-server too) costs a directory scan of every node, so an
+            // idle agent does it only after `orphan` of silence and then at most every
+            // 5 x `orphan` (an idle agent's CPU is mostly this). Before the first turn
+            // the world-server may still be starting.
+            if std::os::unix::process::parent_id() != parent {
+                tracing::warn!(module = me, "the coordinator (parent process) is gone; exiting");
+                bail!("orphaned: the coordinator went away");
+            }
+            if last_heard.elapsed() <= orphan || last_check.elapsed() < orphan * 5 {
                 continue;
             }
             last_check = Instant::now();

@@ -91,10 +91,20 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
         inert: vec![false; n as usize],
         cfg,
     };
+    let parent = std::os::unix::process::parent_id();
+    let mut last_check = Instant::now();
     loop {
-        let Some(msg) = w.t.recv(Duration::from_millis(1000))? else {
-            // Between episodes: is the coordinator still there? (once a second: listing
-            // the run's nodes is a directory scan)
+        let Some(msg) = w.t.recv(Duration::from_millis(500))? else {
+            // Between episodes: is the coordinator (our parent) still there? The parent
+            // id tells at the cost of one system call; the node listing (a directory
+            // scan) only every 10 s, for a coordinator that is not our parent.
+            if std::os::unix::process::parent_id() != parent {
+                bail!("orphaned: the coordinator (parent process) went away");
+            }
+            if last_check.elapsed() < Duration::from_secs(10) {
+                continue;
+            }
+            last_check = Instant::now();
             if !w.t.peer_alive(Peer::Coordinator)? {
                 bail!("orphaned: the coordinator went away");
             }
