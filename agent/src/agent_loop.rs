@@ -132,7 +132,10 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
             // 5 x `orphan` (an idle agent's CPU is mostly this). Before the first turn
             // the world-server may still be starting.
             if std::os::unix::process::parent_id() != parent {
-                tracing::warn!(module = me, "the coordinator (parent process) is gone; exiting");
+                tracing::warn!(
+                    module = me,
+                    "the coordinator (parent process) is gone; exiting"
+                );
                 bail!("orphaned: the coordinator went away");
             }
             if last_heard.elapsed() <= orphan || last_check.elapsed() < orphan * 5 {

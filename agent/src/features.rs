@@ -263,11 +263,17 @@ mod tests {
         let v = by_name("vonneumann-220").expect("set");
         assert_eq!((v.len(), v.actions, v.observation.count()), (220, 11, 16));
         // Observation 0b0101 (N and S modules): its indicator plus the N and S features.
-        assert_eq!(v.active(0b0101, 10), &[5 * 11 + 10, 16 * 11 + 10, 18 * 11 + 10]);
+        assert_eq!(
+            v.active(0b0101, 10),
+            &[5 * 11 + 10, 16 * 11 + 10, 18 * 11 + 10]
+        );
         let v = by_name("vonneumann-220").expect("set");
         assert_eq!((v.len(), v.actions, v.observation.count()), (220, 11, 16));
         // Observation 0b0101 (N and S modules): its indicator plus the N and S features.
-        assert_eq!(v.active(0b0101, 10), &[5 * 11 + 10, 16 * 11 + 10, 18 * 11 + 10]);
+        assert_eq!(
+            v.active(0b0101, 10),
+            &[5 * 11 + 10, 16 * 11 + 10, 18 * 11 + 10]
+        );
         assert!(by_name("nope").is_none());
     }
 }

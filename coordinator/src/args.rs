@@ -243,7 +243,10 @@ mod tests {
     fn default_igaps_schedule_is_valid_for_many_stages() {
         for (episodes, target) in [(2000, 70), (50, 20), (1, 6), (10_000, 6)] {
             let s = default_igaps(episodes, default_stage_sizes(target));
-            assert!(s.min_stage_episodes <= s.max_stage_episodes, "{episodes} {target}: {s:?}");
+            assert!(
+                s.min_stage_episodes <= s.max_stage_episodes,
+                "{episodes} {target}: {s:?}"
+            );
             let mut c = RunConfig::default();
             c.igaps = Some(s);
             c.validate().expect("valid");

@@ -244,7 +244,10 @@ impl Engine {
             let o = self.lattice.observe(id, self.cfg.observation);
             let li = self.learner_index(id);
             let a = self.learners[li].act(o, &mut self.module_rngs[id as usize]);
-            moves += u64::from(self.lattice.try_move(id, self.cfg.actions.lattice_action(a)));
+            moves += u64::from(
+                self.lattice
+                    .try_move(id, self.cfg.actions.lattice_action(a)),
+            );
         }
         moves
     }

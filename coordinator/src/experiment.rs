@@ -229,7 +229,9 @@ fn base(
         ..RunConfig::default()
     };
     if algorithm == Algorithm::Llgaps {
-        c.features = Some(agent::features::default_for(observation, shared::ActionSet::Standard).to_string());
+        c.features = Some(
+            agent::features::default_for(observation, shared::ActionSet::Standard).to_string(),
+        );
         c.alpha = LLGAPS_ALPHA;
     }
     c
@@ -340,18 +342,47 @@ pub fn plan(
                     };
                     let moore = ObservationModel::Moore2;
                     let gaps = with(base(Algorithm::Gaps, modules_spec(n), moore, episodes));
-                    conditions.push(condition(format!("gaps-{tag}-{n}"), &format!("GAPS table, {tag}"), &g, n, gaps));
+                    conditions.push(condition(
+                        format!("gaps-{tag}-{n}"),
+                        &format!("GAPS table, {tag}"),
+                        &g,
+                        n,
+                        gaps,
+                    ));
                     let ll = with(base(Algorithm::Llgaps, modules_spec(n), moore, episodes));
-                    conditions.push(condition(format!("llgaps144-{tag}-{n}"), &format!("LLGAPS 144, {tag}"), &g, n, ll));
+                    conditions.push(condition(
+                        format!("llgaps144-{tag}-{n}"),
+                        &format!("LLGAPS 144, {tag}"),
+                        &g,
+                        n,
+                        ll,
+                    ));
                     // The seeds' asynchronous policy: von Neumann, 11 actions, 220 features;
                     // about two active features per pair, so the table's alpha suits it.
-                    let mut v = with(base(Algorithm::Llgaps, modules_spec(n), ObservationModel::VonNeumann, episodes));
+                    let mut v = with(base(
+                        Algorithm::Llgaps,
+                        modules_spec(n),
+                        ObservationModel::VonNeumann,
+                        episodes,
+                    ));
                     v.actions = shared::ActionSet::Async11;
                     v.features = Some("vonneumann-220".into());
                     v.alpha = shared::config::DEFAULT_ALPHA;
-                    conditions.push(condition(format!("vn220-{tag}-{n}"), &format!("LLGAPS 220 (vN, 11 actions), {tag}"), &g, n, v));
+                    conditions.push(condition(
+                        format!("vn220-{tag}-{n}"),
+                        &format!("LLGAPS 220 (vN, 11 actions), {tag}"),
+                        &g,
+                        n,
+                        v,
+                    ));
                 }
-                baselines.extend(baselines_for(&n.to_string(), &g, n, modules_spec(n), ObservationModel::Moore2));
+                baselines.extend(baselines_for(
+                    &n.to_string(),
+                    &g,
+                    n,
+                    modules_spec(n),
+                    ObservationModel::Moore2,
+                ));
             }
         }
         ExperimentName::Obstacles => {
@@ -1248,7 +1279,11 @@ mod tests {
         let p = tiny(ExperimentName::Async, &[4, 6]);
         assert_eq!(p.conditions.len(), 12);
         for c in &p.conditions {
-            let want = if c.key.contains("-async-") { Execution::Async } else { Execution::Sync };
+            let want = if c.key.contains("-async-") {
+                Execution::Async
+            } else {
+                Execution::Sync
+            };
             assert_eq!(c.cfg.execution, want, "{}", c.key);
             if c.key.starts_with("vn220") {
                 assert_eq!(c.cfg.actions, shared::ActionSet::Async11);

@@ -2,13 +2,13 @@
 
 pub mod args;
 pub mod checkpoint;
+pub mod convergence;
 pub mod engine;
+pub mod experiment;
+pub mod igaps;
 pub mod output;
+pub mod plot;
+pub mod render;
 pub mod robot;
 pub mod swarm;
 pub mod train;
-pub mod igaps;
-pub mod convergence;
-pub mod experiment;
-pub mod plot;
-pub mod render;

@@ -259,7 +259,10 @@ impl RunConfig {
             ));
         }
         if self.actions == ActionSet::Async11 && self.algorithm == Algorithm::Handcoded {
-            return Err(invalid("actions", "the hand-coded policy uses the standard nine actions"));
+            return Err(invalid(
+                "actions",
+                "the hand-coded policy uses the standard nine actions",
+            ));
         }
         if let Some(s) = &self.igaps {
             if s.sizes.is_empty() || s.sizes.windows(2).any(|w| w[0] >= w[1]) || s.sizes[0] == 0 {

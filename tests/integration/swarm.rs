@@ -272,8 +272,22 @@ fn the_seeds_asynchronous_policy_runs_in_the_swarm_like_in_the_engine() {
     train_and_swarm(
         "v220",
         &[
-            "--modules", "4", "--episodes", "10", "--seed", "5", "--steps", "15", "--algorithm", "llgaps", "--observation",
-            "vonneumann", "--actions", "async11", "--features", "vonneumann-220",
+            "--modules",
+            "4",
+            "--episodes",
+            "10",
+            "--seed",
+            "5",
+            "--steps",
+            "15",
+            "--algorithm",
+            "llgaps",
+            "--observation",
+            "vonneumann",
+            "--actions",
+            "async11",
+            "--features",
+            "vonneumann-220",
         ],
     );
 }
