@@ -7,6 +7,7 @@
 
 pub mod action;
 pub mod config;
+pub mod framed;
 pub mod messages;
 pub mod observation;
 pub mod policy_file;

@@ -69,13 +69,7 @@ impl PolicyFile {
     pub fn to_bytes(&self) -> Vec<u8> {
         let body = bincode::serde::encode_to_vec(self, bincode::config::standard())
             .expect("a PolicyFile always encodes");
-        let mut out = Vec::with_capacity(body.len() + 22);
-        out.extend_from_slice(MAGIC);
-        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-        out.extend_from_slice(&(body.len() as u64).to_le_bytes());
-        out.extend_from_slice(&body);
-        out.extend_from_slice(&crc32fast::hash(&body).to_le_bytes());
-        out
+        crate::framed::frame(MAGIC, FORMAT_VERSION, &body)
     }
 
     /// Parses a file's bytes; `path` names it in errors.
@@ -84,37 +78,18 @@ impl PolicyFile {
             path: path.to_string(),
             detail: detail.to_string(),
         };
-        if bytes.len() < 8 || &bytes[..8] != MAGIC {
-            return Err(PolicyFileError::BadMagic {
+        use crate::framed::FrameError;
+        let body = crate::framed::unframe(bytes, MAGIC, FORMAT_VERSION).map_err(|e| match e {
+            FrameError::BadMagic => PolicyFileError::BadMagic {
                 path: path.to_string(),
-            });
-        }
-        if bytes.len() < 18 {
-            return Err(damaged("header cut short"));
-        }
-        let version = u16::from_le_bytes([bytes[8], bytes[9]]);
-        if version != FORMAT_VERSION {
-            return Err(PolicyFileError::Version {
+            },
+            FrameError::Version { found } => PolicyFileError::Version {
                 path: path.to_string(),
-                found: version,
+                found,
                 expected: FORMAT_VERSION,
-            });
-        }
-        let mut len8 = [0u8; 8];
-        len8.copy_from_slice(&bytes[10..18]);
-        let len = u64::from_le_bytes(len8);
-        let rest = &bytes[18..];
-        if (rest.len() as u64) != len.saturating_add(4) {
-            return Err(damaged(&format!(
-                "body should be {len} bytes plus checksum, file has {}",
-                rest.len()
-            )));
-        }
-        let (body, crc) = rest.split_at(len as usize);
-        let crc = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
-        if crc32fast::hash(body) != crc {
-            return Err(damaged("checksum mismatch"));
-        }
+            },
+            FrameError::Damaged(detail) => damaged(&detail),
+        })?;
         let (pf, used): (PolicyFile, usize) =
             bincode::serde::decode_from_slice(body, bincode::config::standard())
                 .map_err(|e| damaged(&format!("body does not decode: {e}")))?;
