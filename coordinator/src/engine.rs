@@ -137,25 +137,11 @@ impl Engine {
     fn run_sync(&mut self) -> EpisodeResult {
         let start = self.begin();
         let n = self.modules();
-        let model = self.cfg.observation;
         let (mut moves, mut failed) = (0u64, 0u64);
         for _ in 0..self.cfg.steps {
-            for (i, o) in self.order.iter_mut().enumerate() {
-                *o = i as u32;
-            }
-            rng::shuffle(&mut self.world_rng, &mut self.order);
-            for k in 0..n as usize {
-                let id = self.order[k];
-                let o = self.lattice.observe(id, model);
-                let li = self.learner_index(id);
-                let a = self.learners[li].act(o, &mut self.module_rngs[id as usize]);
-                let action = self.cfg.actions.lattice_action(a);
-                if self.lattice.try_move(id, action) {
-                    moves += 1;
-                } else if action != Action::Nop {
-                    failed += 1;
-                }
-            }
+            let (m, f) = self.round();
+            moves += m;
+            failed += f;
         }
         EpisodeResult {
             episode: self.episode,
@@ -164,6 +150,30 @@ impl Engine {
             moves,
             failed,
         }
+    }
+
+    /// One synchronous round: a fresh random turn order from the world's stream, each
+    /// module observing just before its turn. Returns (moves, failed move actions).
+    fn round(&mut self) -> (u64, u64) {
+        let model = self.cfg.observation;
+        let (mut moves, mut failed) = (0u64, 0u64);
+        for (i, o) in self.order.iter_mut().enumerate() {
+            *o = i as u32;
+        }
+        rng::shuffle(&mut self.world_rng, &mut self.order);
+        for k in 0..self.order.len() {
+            let id = self.order[k];
+            let o = self.lattice.observe(id, model);
+            let li = self.learner_index(id);
+            let a = self.learners[li].act(o, &mut self.module_rngs[id as usize]);
+            let action = self.cfg.actions.lattice_action(a);
+            if self.lattice.try_move(id, action) {
+                moves += 1;
+            } else if action != Action::Nop {
+                failed += 1;
+            }
+        }
+        (moves, failed)
     }
 
     /// One asynchronous episode (model.md section 4), simulated: every module runs on its
@@ -233,23 +243,7 @@ impl Engine {
     /// One synchronous round on the current lattice, without reset or learning (for
     /// debugging and tracing tools); returns how many modules moved.
     pub fn step_round_for_debug(&mut self) -> u64 {
-        let n = self.modules();
-        for (i, o) in self.order.iter_mut().enumerate() {
-            *o = i as u32;
-        }
-        rng::shuffle(&mut self.world_rng, &mut self.order);
-        let mut moves = 0;
-        for k in 0..n as usize {
-            let id = self.order[k];
-            let o = self.lattice.observe(id, self.cfg.observation);
-            let li = self.learner_index(id);
-            let a = self.learners[li].act(o, &mut self.module_rngs[id as usize]);
-            moves += u64::from(
-                self.lattice
-                    .try_move(id, self.cfg.actions.lattice_action(a)),
-            );
-        }
-        moves
+        self.round().0
     }
 
     /// The GAPS update at the episode's end: pooled counters summed (here they are already

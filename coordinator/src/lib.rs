@@ -9,6 +9,5 @@ pub mod igaps;
 pub mod output;
 pub mod plot;
 pub mod render;
-pub mod robot;
 pub mod swarm;
 pub mod train;
