@@ -36,14 +36,19 @@
 //!   GAPS run with that seed); stage k > 0 uses the seed drawn from
 //!   `shared::rng::stream(seed, Stream::Aux(STAGE_STREAM + k))`.
 
+use crate::checkpoint::{self, Checkpoint};
 use crate::engine::{Engine, EngineError, EpisodeResult};
+use crate::output::curve_csv;
 use crate::output::{mean_reward, RunDir};
-use crate::train::{progress_bar, smoothed, write_outputs, Summary};
-use agent::Learner;
-use anyhow::Context;
+use crate::train::{
+    engine_checkpoint, progress_bar, smoothed, stop_flag, write_outputs, CheckpointOptions, Summary,
+};
+use agent::{AnyPolicy, Learner};
+use anyhow::{bail, Context};
 use shared::config::{IgapsSchedule, Learning, RunConfig};
 use shared::rng::{self, RngCore, Stream};
 use std::collections::VecDeque;
+use std::sync::atomic::Ordering;
 use std::time::Instant;
 use world::{Lattice, Pos};
 
@@ -60,6 +65,8 @@ pub enum IgapsError {
     StageTooLarge { size: u32, target: u32 },
     #[error("field `igaps.sizes`: must be non-empty and increasing, got {0:?}")]
     BadSizes(Vec<u32>),
+    #[error("the curve does not follow the IGAPS plan: {0}")]
+    Curve(String),
 }
 
 /// Why a stage ended.
@@ -178,15 +185,6 @@ pub fn plateau(stage_rows: &[EpisodeResult], sched: &IgapsSchedule) -> bool {
     last - prev <= sched.plateau_tolerance * prev.abs().max(1.0)
 }
 
-/// A finished IGAPS run.
-pub struct IgapsRun {
-    /// The last stage's engine (its learners hold the final policy).
-    pub engine: Engine,
-    /// Every episode of every stage, numbered across stages.
-    pub rows: Vec<EpisodeResult>,
-    pub stages: Vec<StageRecord>,
-}
-
 /// Checks the schedule against the target robot.
 fn check_sizes(sizes: &[u32], target: u32) -> Result<(), IgapsError> {
     if sizes.is_empty() || sizes.windows(2).any(|w| w[0] >= w[1]) || sizes[0] == 0 {
@@ -202,86 +200,296 @@ fn check_sizes(sizes: &[u32], target: u32) -> Result<(), IgapsError> {
     Ok(())
 }
 
+/// The stage plan of an IGAPS run: each stage's robot, seed and budget, and when a stage
+/// is over. The in-process engine ([`run_igaps`]) and the swarm both follow it, so that
+/// they run the same stages, and a resumed run finds where it stood from its curve alone.
+#[derive(Clone, Debug)]
+pub struct StagePlan {
+    cfg: RunConfig,
+    target: Lattice,
+    pub sched: IgapsSchedule,
+}
+
+impl StagePlan {
+    /// The plan of `cfg` on its target robot `target`; refuses a bad schedule.
+    pub fn new(cfg: &RunConfig, target: Lattice) -> Result<StagePlan, IgapsError> {
+        let n = target.module_count() as u32;
+        let sched = schedule_of(cfg, n);
+        check_sizes(&sched.sizes, n)?;
+        Ok(StagePlan {
+            cfg: cfg.clone(),
+            target,
+            sched,
+        })
+    }
+
+    /// The plan of `cfg` on the robot its configuration describes.
+    pub fn of(cfg: &RunConfig) -> Result<StagePlan, IgapsError> {
+        let target = world::format::initial_lattice(&cfg.robot).map_err(EngineError::from)?;
+        StagePlan::new(cfg, target)
+    }
+
+    pub fn stages(&self) -> usize {
+        self.sched.sizes.len()
+    }
+
+    /// Modules in stage `k`.
+    pub fn size(&self, k: usize) -> u32 {
+        self.sched.sizes[k]
+    }
+
+    pub fn is_last(&self, k: usize) -> bool {
+        k + 1 == self.stages()
+    }
+
+    /// Stage `k`'s robot.
+    pub fn lattice(&self, k: usize) -> Lattice {
+        stage_lattice(&self.cfg, &self.target, self.size(k))
+    }
+
+    /// Stage `k`'s seed.
+    pub fn seed(&self, k: usize) -> u64 {
+        stage_seed(self.cfg.seed, k)
+    }
+
+    /// The most episodes stage `k` may run when `used` episodes came before it.
+    pub fn budget(&self, k: usize, used: u32) -> u32 {
+        let remaining = self.cfg.episodes.saturating_sub(used);
+        if self.is_last(k) {
+            remaining
+        } else {
+            self.sched
+                .max_stage_episodes
+                .min(remaining.saturating_sub((self.stages() - 1 - k) as u32))
+        }
+    }
+
+    /// Whether stage `k`, which began after `used` episodes and has run `stage_rows`, is
+    /// over, and why.
+    pub fn over(&self, k: usize, used: u32, stage_rows: &[EpisodeResult]) -> Option<StageEnd> {
+        if !self.is_last(k) && plateau(stage_rows, &self.sched) {
+            return Some(StageEnd::Plateau);
+        }
+        if stage_rows.len() as u32 >= self.budget(k, used) {
+            return Some(if self.is_last(k) {
+                StageEnd::Final
+            } else {
+                StageEnd::MaxEpisodes
+            });
+        }
+        None
+    }
+
+    /// The record of stage `k`, which began after `first_episode` episodes.
+    pub fn record(
+        &self,
+        k: usize,
+        first_episode: u32,
+        stage_rows: &[EpisodeResult],
+        end: StageEnd,
+    ) -> StageRecord {
+        let w = self.sched.plateau_window.max(1) as usize;
+        StageRecord {
+            stage: k,
+            modules: self.size(k),
+            first_episode,
+            episodes: stage_rows.len() as u32,
+            end,
+            final_mean: mean_reward(&stage_rows[stage_rows.len().saturating_sub(w)..]),
+        }
+    }
+
+    /// Where a run that has done `rows` stands: the stages it finished and the stage it
+    /// is in (`None` when every stage is over). Refuses rows whose `modules` column does
+    /// not follow the plan (a curve of another run).
+    pub fn position(&self, rows: &[EpisodeResult]) -> Result<Position, String> {
+        let mut done = Vec::new();
+        let mut start = 0usize;
+        for k in 0..self.stages() {
+            let mut len = 0usize;
+            let end = loop {
+                if let Some(end) = self.over(k, start as u32, &rows[start..start + len]) {
+                    break Some(end);
+                }
+                if start + len == rows.len() {
+                    break None;
+                }
+                let r = &rows[start + len];
+                if r.modules != self.size(k) {
+                    return Err(format!(
+                        "episode {}: {} modules, the IGAPS plan has {} in stage {k}",
+                        r.episode,
+                        r.modules,
+                        self.size(k)
+                    ));
+                }
+                len += 1;
+            };
+            match end {
+                Some(end) => {
+                    done.push(self.record(k, start as u32, &rows[start..start + len], end));
+                    start += len;
+                }
+                None => {
+                    return Ok(Position {
+                        done,
+                        current: Some((k, start as u32)),
+                    })
+                }
+            }
+        }
+        Ok(Position {
+            done,
+            current: None,
+        })
+    }
+}
+
+/// Where an IGAPS run stands (see [`StagePlan::position`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Position {
+    /// The stages finished.
+    pub done: Vec<StageRecord>,
+    /// The stage under way and the episode it began at.
+    pub current: Option<(usize, u32)>,
+}
+
+/// A finished (or stopped) IGAPS run.
+pub struct IgapsRun {
+    /// The last stage's engine (its learners hold the final policy).
+    pub engine: Engine,
+    /// Every episode of every stage, numbered across stages.
+    pub rows: Vec<EpisodeResult>,
+    pub stages: Vec<StageRecord>,
+    /// The run stopped early because `each` asked it to.
+    pub stopped: bool,
+}
+
+/// The engine of stage `k`, from the policies the previous stage ended with (`None`:
+/// stage 0, the configuration's initial policy). `prev` holds one policy (pooled) or one
+/// per module of the previous stage (independent); module `i` of the new stage takes
+/// `prev[i mod prev.len()]`.
+pub fn stage_engine(
+    plan: &StagePlan,
+    k: usize,
+    prev: Option<&[AnyPolicy]>,
+    used: u32,
+) -> Result<Engine, IgapsError> {
+    let cfg = &plan.cfg;
+    let mut stage_cfg = cfg.clone();
+    stage_cfg.seed = plan.seed(k);
+    let lattice = plan.lattice(k);
+    let size = plan.size(k) as usize;
+    let mut engine = match prev {
+        None | Some([]) => {
+            let policy = crate::engine::initial_policy(&stage_cfg).map_err(EngineError::from)?;
+            Engine::with_policy(&stage_cfg, lattice, policy)
+        }
+        Some(p) => {
+            let mut e = Engine::with_policy(&stage_cfg, lattice, p[0].clone());
+            if cfg.learning == Learning::Independent {
+                let beta = cfg.beta.at(used, cfg.episodes);
+                e.learners = (0..size)
+                    .map(|i| Learner::new(p[i % p.len()].clone(), cfg.alpha, beta))
+                    .collect();
+            }
+            e
+        }
+    };
+    engine.episode = used;
+    Ok(engine)
+}
+
 /// Runs IGAPS under `cfg` in-process, calling `each` after every episode (with all rows
 /// so far).
 pub fn run_igaps(
     cfg: &RunConfig,
     mut each: impl FnMut(&EpisodeResult, &[EpisodeResult]),
 ) -> Result<IgapsRun, IgapsError> {
-    // The target robot, as the engine builds it from the configuration.
-    let target = Engine::new(cfg)?.lattice.clone();
-    let n_target = target.module_count() as u32;
-    let sched = schedule_of(cfg, n_target);
-    check_sizes(&sched.sizes, n_target)?;
-    let total = cfg.episodes;
-    let k_stages = sched.sizes.len();
-    let mut rows: Vec<EpisodeResult> = Vec::with_capacity(total as usize);
-    let mut stages = Vec::with_capacity(k_stages);
+    run_igaps_from(cfg, None, |_, rows| {
+        if let Some(r) = rows.last() {
+            each(r, rows);
+        }
+        true
+    })
+}
+
+/// The state an IGAPS run resumes from: the rows so far and the engine of the stage the
+/// checkpoint was taken in, with its learners' and generators' state (see
+/// [`resume_engine`]).
+pub struct Resume {
+    pub rows: Vec<EpisodeResult>,
+    pub engine: Engine,
+}
+
+/// Runs IGAPS under `cfg` in-process (from the start, or from `resume`), calling `each`
+/// after every episode with the engine and all rows so far; `each` returning `false`
+/// stops the run after that episode.
+pub fn run_igaps_from(
+    cfg: &RunConfig,
+    resume: Option<Resume>,
+    mut each: impl FnMut(&Engine, &[EpisodeResult]) -> bool,
+) -> Result<IgapsRun, IgapsError> {
+    let plan = StagePlan::of(cfg)?;
+    let mut rows: Vec<EpisodeResult> = Vec::with_capacity(cfg.episodes as usize);
+    let mut stages = Vec::with_capacity(plan.stages());
     let mut prev: Option<Engine> = None;
-    for (k, &size) in sched.sizes.iter().enumerate() {
-        let last_stage = k + 1 == k_stages;
-        let used = rows.len() as u32;
-        let remaining = total - used;
-        let budget = if last_stage {
-            remaining
-        } else {
-            sched
-                .max_stage_episodes
-                .min(remaining.saturating_sub((k_stages - 1 - k) as u32))
-        };
-        let mut stage_cfg = cfg.clone();
-        stage_cfg.seed = stage_seed(cfg.seed, k);
-        let lattice = stage_lattice(cfg, &target, size);
-        let mut engine = match &prev {
+    let mut first_stage = 0;
+    let mut resumed: Option<Engine> = None;
+    if let Some(r) = resume {
+        let pos = plan.position(&r.rows).map_err(IgapsError::Curve)?;
+        rows = r.rows;
+        stages = pos.done;
+        match pos.current {
+            // At a stage boundary: the engine holds the finished stage's learners.
+            Some((k, start)) if start as usize == rows.len() => {
+                first_stage = k;
+                prev = Some(r.engine);
+            }
+            Some((k, _)) => {
+                first_stage = k;
+                resumed = Some(r.engine);
+            }
             None => {
-                let policy =
-                    crate::engine::initial_policy(&stage_cfg).map_err(EngineError::from)?;
-                Engine::with_policy(&stage_cfg, lattice, policy)
-            }
-            Some(p) => {
-                let mut e = Engine::with_policy(&stage_cfg, lattice, p.policy_of(0).clone());
-                if cfg.learning == Learning::Independent {
-                    let beta = cfg.beta.at(used, total);
-                    let k_prev = p.learners.len().max(1);
-                    e.learners = (0..size as usize)
-                        .map(|i| {
-                            Learner::new(p.learners[i % k_prev].policy.clone(), cfg.alpha, beta)
-                        })
-                        .collect();
-                }
-                e
-            }
-        };
-        engine.episode = used;
-        let start = rows.len();
-        let mut end = if last_stage {
-            StageEnd::Final
-        } else {
-            StageEnd::MaxEpisodes
-        };
-        for _ in 0..budget {
-            let r = engine.run_episode();
-            rows.push(r);
-            each(&r, &rows);
-            if !last_stage && plateau(&rows[start..], &sched) {
-                end = StageEnd::Plateau;
-                break;
+                first_stage = plan.stages();
+                prev = Some(r.engine);
             }
         }
-        let w = sched.plateau_window.max(1) as usize;
-        let stage_rows = &rows[start..];
-        let rec = StageRecord {
-            stage: k,
-            modules: size,
-            first_episode: used,
-            episodes: stage_rows.len() as u32,
-            end,
-            final_mean: mean_reward(&stage_rows[stage_rows.len().saturating_sub(w)..]),
+    }
+    for k in first_stage..plan.stages() {
+        let (mut engine, start) = match resumed.take() {
+            Some(e) => (e, stage_start(&rows, plan.size(k))),
+            None => {
+                let policies: Option<Vec<AnyPolicy>> = prev
+                    .as_ref()
+                    .map(|p| p.learners.iter().map(|l| l.policy.clone()).collect());
+                let used = rows.len() as u32;
+                (
+                    stage_engine(&plan, k, policies.as_deref(), used)?,
+                    rows.len(),
+                )
+            }
         };
+        let end = loop {
+            if let Some(end) = plan.over(k, start as u32, &rows[start..]) {
+                break end;
+            }
+            let r = engine.run_episode();
+            rows.push(r);
+            if !each(&engine, &rows) {
+                return Ok(IgapsRun {
+                    engine,
+                    rows,
+                    stages,
+                    stopped: true,
+                });
+            }
+        };
+        let rec = plan.record(k, start as u32, &rows[start..], end);
         tracing::info!(
             stage = k,
-            modules = size,
-            first_episode = used,
+            modules = rec.modules,
+            first_episode = rec.first_episode,
             episodes = rec.episodes,
             end = end.name(),
             final_mean = rec.final_mean,
@@ -291,36 +499,123 @@ pub fn run_igaps(
         prev = Some(engine);
     }
     // `prev` is the last stage's engine: sizes is non-empty (checked).
-    let engine = prev.ok_or_else(|| IgapsError::BadSizes(sched.sizes.clone()))?;
+    let engine = prev.ok_or_else(|| IgapsError::BadSizes(plan.sched.sizes.clone()))?;
     Ok(IgapsRun {
         engine,
         rows,
         stages,
+        stopped: false,
     })
+}
+
+/// The first row of the trailing run of rows with `modules` modules.
+pub fn stage_start(rows: &[EpisodeResult], modules: u32) -> usize {
+    rows.iter()
+        .rposition(|r| r.modules != modules)
+        .map_or(0, |i| i + 1)
+}
+
+/// The stage whose state a checkpoint after `rows` holds: the stage under way, or at a
+/// stage boundary (and at the end) the stage just finished. With the episode it began at.
+pub fn checkpoint_stage(plan: &StagePlan, rows: &[EpisodeResult]) -> Result<(usize, u32), String> {
+    let pos = plan.position(rows)?;
+    Ok(match pos.current {
+        Some((k, start)) if start as usize != rows.len() || k == 0 => (k, start),
+        _ => pos
+            .done
+            .last()
+            .map_or((0, 0), |r| (r.stage, r.first_episode)),
+    })
+}
+
+/// The state an IGAPS run resumes with from checkpoint `ck` (read from `path`).
+pub fn resume_engine(cfg: &RunConfig, ck: &Checkpoint, path: &str) -> anyhow::Result<Resume> {
+    let plan = StagePlan::of(cfg)?;
+    let (rows, _) = ck.rows();
+    let (k, start) = checkpoint_stage(&plan, &rows).map_err(|e| anyhow::anyhow!("{path}: {e}"))?;
+    ck.expect_run(&cfg.to_toml(), plan.size(k), path)?;
+    let mut engine = stage_engine(&plan, k, None, start)?;
+    crate::train::restore_engine(&mut engine, ck, path)?;
+    Ok(Resume { rows, engine })
 }
 
 /// `coordinator train --algorithm igaps`: runs IGAPS and writes the run's files
 /// (`curve.csv` with episodes numbered across stages, `stages.csv`, `policy.bin`,
-/// `run.toml`, `timings.csv`).
-pub fn train_igaps(cfg: &RunConfig, dir: &RunDir) -> anyhow::Result<Summary> {
+/// `run.toml`, `timings.csv`), with checkpoints every `ck.every` episodes, at the end and
+/// at a clean stop (Ctrl-C); with `ck.resume`, continues from `dir`'s checkpoint (the
+/// curve so far tells the stage).
+pub fn train_igaps(
+    cfg: &RunConfig,
+    dir: &RunDir,
+    ck: &CheckpointOptions,
+) -> anyhow::Result<Summary> {
+    let ck_path = dir.path(checkpoint::FILE_NAME);
+    let resume = if ck.resume {
+        let name = ck_path.display().to_string();
+        let c = Checkpoint::load(&ck_path)?;
+        let r = resume_engine(cfg, &c, &name)?;
+        tracing::info!(episodes_done = c.episodes_done, "resumed from {name}");
+        Some(r)
+    } else {
+        dir.write("run.toml", cfg.to_toml().as_bytes())?;
+        None
+    };
+    let stop = stop_flag();
     let pb = progress_bar(u64::from(cfg.episodes), cfg.algorithm.name());
+    pb.set_position(resume.as_ref().map_or(0, |r| r.rows.len() as u64));
     let t0 = Instant::now();
-    let run = run_igaps(cfg, |r, rows| {
+    let no_events: Vec<String> = Vec::new();
+    let mut failure: Option<anyhow::Error> = None;
+    let save = |engine: &Engine, rows: &[EpisodeResult]| -> anyhow::Result<()> {
+        engine_checkpoint(cfg, engine, rows, &no_events)
+            .save(&ck_path)
+            .context("writing the checkpoint")?;
+        dir.write("curve.csv", curve_csv(rows).as_bytes())
+    };
+    let run = run_igaps_from(cfg, resume, |engine, rows| {
         pb.inc(1);
-        if r.episode % 16 == 0 || r.episode + 1 == cfg.episodes {
-            pb.set_message(format!(
-                "{} modules, reward (mean of last 100) {:.2}",
-                r.modules,
-                smoothed(rows, 100)
-            ));
+        let done = rows.len() as u32;
+        if let Some(r) = rows.last() {
+            if r.episode % 16 == 0 || done == cfg.episodes {
+                pb.set_message(format!(
+                    "{} modules, reward (mean of last 100) {:.2}",
+                    r.modules,
+                    smoothed(rows, 100)
+                ));
+            }
         }
+        let interrupted = stop.load(Ordering::SeqCst) && done < cfg.episodes;
+        if interrupted || (ck.every > 0 && done % ck.every == 0 && done < cfg.episodes) {
+            if let Err(e) = save(engine, rows) {
+                failure = Some(e);
+                return false;
+            }
+        }
+        !interrupted
     })
     .context("running IGAPS")?;
     pb.finish_and_clear();
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    if run.stopped {
+        bail!(
+            "interrupted after {} episodes; checkpoint written, continue with --resume {}",
+            run.rows.len(),
+            dir.dir.display()
+        );
+    }
     let seconds = t0.elapsed().as_secs_f64();
     write_outputs(dir, cfg, &run.engine, &run.rows, seconds)?;
     dir.write("stages.csv", stages_csv(&run.stages).as_bytes())?;
-    for s in &run.stages {
+    save(&run.engine, &run.rows).context("the final checkpoint")?;
+    print_stages(&run.stages);
+    Ok(Summary::of(&run.rows, seconds))
+}
+
+/// Prints one line per stage.
+pub fn print_stages(stages: &[StageRecord]) {
+    for s in stages {
         println!(
             "  stage {}: {} modules, episodes {}..{} ({}), final mean reward {:.3}",
             s.stage,
@@ -331,7 +626,6 @@ pub fn train_igaps(cfg: &RunConfig, dir: &RunDir) -> anyhow::Result<Summary> {
             s.final_mean
         );
     }
-    Ok(Summary::of(&run.rows, seconds))
 }
 
 #[cfg(test)]
@@ -449,6 +743,73 @@ mod tests {
         assert_eq!(run.stages[0].end, StageEnd::Plateau);
         assert_eq!(run.stages[0].episodes, 50);
         assert_eq!(run.stages[1].episodes, 350);
+    }
+
+    /// Stops a run after `at` episodes, checkpoints it, resumes from the checkpoint.
+    fn stop_and_resume(c: &RunConfig, at: usize) -> Vec<EpisodeResult> {
+        let mut ck = None;
+        let first = run_igaps_from(c, None, |engine, rows| {
+            if rows.len() == at {
+                ck = Some(engine_checkpoint(c, engine, rows, &[]));
+                return false;
+            }
+            true
+        })
+        .expect("runs");
+        assert!(first.stopped);
+        let ck =
+            Checkpoint::from_bytes(&ck.expect("checkpointed").to_bytes(), "ck").expect("decodes");
+        let resume = resume_engine(c, &ck, "ck").expect("resumes");
+        let rest = run_igaps_from(c, Some(resume), |_, _| true).expect("runs");
+        assert!(!rest.stopped);
+        rest.rows
+    }
+
+    #[test]
+    fn a_resumed_run_equals_the_uninterrupted_one_mid_stage_and_at_boundaries() {
+        for learning in [Learning::Pooled, Learning::Independent] {
+            let mut c = cfg(6, 70, 4, Some(fixed(vec![2, 4, 6], 20)));
+            c.learning = learning;
+            let whole = run_igaps(&c, |_, _| {}).expect("runs");
+            // 20 and 40 end stages; 33 is mid-stage; 1 in the first stage; 69 the last.
+            for at in [1, 20, 33, 40, 69] {
+                assert_eq!(stop_and_resume(&c, at), whole.rows, "{learning:?} at {at}");
+            }
+        }
+        // Stages ended by a plateau.
+        let sched = IgapsSchedule {
+            sizes: vec![2, 4],
+            max_stage_episodes: 5000,
+            min_stage_episodes: 10,
+            plateau_window: 5,
+            plateau_tolerance: 10.0,
+        };
+        let c = cfg(4, 40, 1, Some(sched));
+        let whole = run_igaps(&c, |_, _| {}).expect("runs");
+        assert_eq!(whole.stages[0].end, StageEnd::Plateau);
+        let boundary = whole.stages[0].episodes as usize;
+        for at in [boundary - 1, boundary, boundary + 3] {
+            assert_eq!(stop_and_resume(&c, at), whole.rows, "plateau run at {at}");
+        }
+    }
+
+    #[test]
+    fn the_position_of_a_curve_follows_the_plan() {
+        let c = cfg(6, 70, 4, Some(fixed(vec![2, 4, 6], 20)));
+        let whole = run_igaps(&c, |_, _| {}).expect("runs");
+        let plan = StagePlan::of(&c).expect("plan");
+        let p = plan.position(&whole.rows[..33]).expect("fits");
+        assert_eq!(p.current, Some((1, 20)));
+        assert_eq!(p.done, whole.stages[..1].to_vec());
+        let p = plan.position(&whole.rows[..40]).expect("fits");
+        assert_eq!(p.current, Some((2, 40)));
+        let p = plan.position(&whole.rows).expect("fits");
+        assert_eq!(p.current, None);
+        assert_eq!(p.done, whole.stages);
+        // A curve of another run (6 modules from the start) does not fit.
+        let mut other = whole.rows.clone();
+        other[5].modules = 6;
+        assert!(plan.position(&other).is_err());
     }
 
     #[test]

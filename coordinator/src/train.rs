@@ -240,10 +240,7 @@ pub fn train(cfg: &RunConfig, dir: &RunDir) -> Result<Summary> {
 /// clean stop (Ctrl-C); with `ck.resume`, continues from `dir`'s checkpoint.
 pub fn train_with(cfg: &RunConfig, dir: &RunDir, ck: &CheckpointOptions) -> Result<Summary> {
     if cfg.algorithm == shared::config::Algorithm::Igaps {
-        if ck.resume {
-            bail!("--resume is not implemented for IGAPS runs");
-        }
-        return crate::igaps::train_igaps(cfg, dir);
+        return crate::igaps::train_igaps(cfg, dir, ck);
     }
     let stop = stop_flag();
     let ck_path = dir.path(checkpoint::FILE_NAME);
