@@ -259,6 +259,7 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                         tracing::debug!(module = me, welcomed, "shutdown");
                         return Ok(());
                     }
+                    CoordinatorToAgent::Ping { nonce } => pong(&mut t, me, nonce)?,
                     CoordinatorToAgent::DumpState { episode: e } => {
                         let msg = dump_state(&learner, &rng, me, e);
                         t.send_ctrl(
@@ -371,6 +372,16 @@ fn misbehave(how: &str, t: &mut IpcTransport, me: u32, e: u32, step: u32) -> Res
     Ok(())
 }
 
+/// The answer to a heartbeat.
+fn pong(t: &mut IpcTransport, me: u32, nonce: u64) -> Result<()> {
+    let msg = AgentToCoordinator::Pong { module: me, nonce };
+    t.send_ctrl(
+        Peer::Coordinator,
+        &encode(Direction::AgentToCoordinator, &msg),
+    )?;
+    Ok(())
+}
+
 fn send_updated(
     t: &mut IpcTransport,
     me: u32,
@@ -412,7 +423,7 @@ fn run_async_episode(
             // The previous action's hold (HOLD2, HOLD4) stretches the wait.
             let jitter = 1.0 + spec.jitter * (2.0 * shared::rng::unit(clock) - 1.0);
             let wait = spec.period * jitter * f64::from(hold) / 1000.0;
-            std::thread::sleep(Duration::from_secs_f64(wait));
+            nap(t, me, Duration::from_secs_f64(wait))?;
         }
         t.send_hot(
             Peer::World,
@@ -475,6 +486,34 @@ fn run_async_episode(
     Ok(moved)
 }
 
+/// Waits `how_long` on the module's own clock, answering heartbeats meanwhile (nothing
+/// else is due to arrive: the world answers only requests).
+fn nap(t: &mut IpcTransport, me: u32, how_long: Duration) -> Result<()> {
+    let until = Instant::now() + how_long;
+    loop {
+        let left = until.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Ok(());
+        }
+        match t.recv(left)? {
+            None => return Ok(()),
+            Some(Incoming::Ctrl(bytes)) => {
+                match decode::<CoordinatorToAgent>(Direction::CoordinatorToAgent, &bytes) {
+                    Ok(CoordinatorToAgent::Ping { nonce }) => pong(t, me, nonce)?,
+                    Ok(CoordinatorToAgent::Shutdown) => bail!("shut down mid-episode"),
+                    Ok(other) => {
+                        tracing::warn!(module = me, ?other, "control message mid-episode ignored")
+                    }
+                    Err(e) => bail!("bad control message from the coordinator: {e}"),
+                }
+            }
+            Some(Incoming::Hot(f)) => {
+                tracing::warn!(module = me, ?f, "frame while waiting on my clock; ignored")
+            }
+        }
+    }
+}
+
 /// The next frame from the world (control messages cannot come mid-episode).
 fn await_world(t: &mut IpcTransport, me: u32) -> Result<WorldToAgent> {
     let started = std::time::Instant::now();
@@ -487,6 +526,7 @@ fn await_world(t: &mut IpcTransport, me: u32) -> Result<WorldToAgent> {
             Some(Incoming::Ctrl(bytes)) => {
                 match decode::<CoordinatorToAgent>(Direction::CoordinatorToAgent, &bytes) {
                     Ok(CoordinatorToAgent::Shutdown) => bail!("shut down mid-episode"),
+                    Ok(CoordinatorToAgent::Ping { nonce }) => pong(t, me, nonce)?,
                     Ok(other) => {
                         tracing::warn!(module = me, ?other, "control message mid-episode ignored")
                     }

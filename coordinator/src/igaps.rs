@@ -584,7 +584,8 @@ pub fn train_igaps(
                 ));
             }
         }
-        let interrupted = stop.load(Ordering::SeqCst) && done < cfg.episodes;
+        let interrupted =
+            (stop.load(Ordering::SeqCst) && done < cfg.episodes) || ck.stops_at(done, cfg.episodes);
         if interrupted || (ck.every > 0 && done % ck.every == 0 && done < cfg.episodes) {
             if let Err(e) = save(engine, rows) {
                 failure = Some(e);
@@ -597,6 +598,11 @@ pub fn train_igaps(
     pb.finish_and_clear();
     if let Some(e) = failure {
         return Err(e);
+    }
+    if run.stopped && ck.stops_at(run.rows.len() as u32, cfg.episodes) {
+        return Ok(
+            Summary::of(&run.rows, t0.elapsed().as_secs_f64()).stopped(run.rows.len() as u32)
+        );
     }
     if run.stopped {
         bail!(

@@ -29,6 +29,10 @@ struct CheckpointArgs {
     /// configuration; the run options and --out are not used).
     #[arg(long, value_name = "DIR")]
     resume: Option<PathBuf>,
+    /// Stop cleanly after episode K (counted from the run's start), with a checkpoint,
+    /// to continue later with --resume: a long run in chunks.
+    #[arg(long, value_name = "K")]
+    stop_after: Option<u32>,
 }
 
 impl CheckpointArgs {
@@ -41,6 +45,7 @@ impl CheckpointArgs {
         let opts = CheckpointOptions {
             every: self.checkpoint_every,
             resume: self.resume.is_some(),
+            stop_after: self.stop_after,
         };
         match &self.resume {
             Some(dir) => {

@@ -37,6 +37,8 @@ pub struct Summary {
     pub last: f64,
     pub best_smoothed: f64,
     pub seconds: f64,
+    /// The run stopped as asked (`--stop-after`) before its last episode.
+    pub stopped_at: Option<u32>,
 }
 
 impl Summary {
@@ -59,6 +61,7 @@ impl Summary {
             last: smoothed(rows, w),
             best_smoothed: best,
             seconds,
+            stopped_at: None,
         }
     }
 
@@ -73,6 +76,15 @@ impl Summary {
             self.last,
             self.best_smoothed
         );
+        if let Some(k) = self.stopped_at {
+            println!("  stopped after episode {k} as asked (--stop-after): checkpoint written, continue with --resume");
+        }
+    }
+
+    /// This summary, of a run stopped after `episodes` episodes as asked.
+    pub fn stopped(mut self, episodes: u32) -> Summary {
+        self.stopped_at = Some(episodes);
+        self
     }
 }
 
@@ -138,6 +150,16 @@ pub struct CheckpointOptions {
     pub every: u32,
     /// Continue the run whose directory holds this checkpoint.
     pub resume: bool,
+    /// Stop cleanly after this many episodes (as on Ctrl-C, with a checkpoint, but a
+    /// success): a long run in chunks.
+    pub stop_after: Option<u32>,
+}
+
+impl CheckpointOptions {
+    /// Whether a run that has done `done` of `total` episodes stops here as asked.
+    pub fn stops_at(&self, done: u32, total: u32) -> bool {
+        self.stop_after == Some(done) && done < total
+    }
 }
 
 impl Default for CheckpointOptions {
@@ -145,6 +167,7 @@ impl Default for CheckpointOptions {
         CheckpointOptions {
             every: 100,
             resume: false,
+            stop_after: None,
         }
     }
 }
@@ -266,6 +289,12 @@ pub fn train_with(cfg: &RunConfig, dir: &RunDir, ck: &CheckpointOptions) -> Resu
     pb.set_position(u64::from(engine.episode));
     let t0 = Instant::now();
     while engine.episode < cfg.episodes {
+        if ck.stops_at(engine.episode, cfg.episodes) {
+            pb.finish_and_clear();
+            save(&engine, &rows, &events)?;
+            let seconds = t0.elapsed().as_secs_f64();
+            return Ok(Summary::of(&rows, seconds).stopped(engine.episode));
+        }
         if stop.load(Ordering::SeqCst) {
             pb.finish_and_clear();
             save(&engine, &rows, &events)?;

@@ -53,6 +53,8 @@ struct World {
     refused: u64,
     /// Modules whose agent failed: passive blocks that get no turns.
     inert: Vec<bool>,
+    /// Agents of the swarm (an IGAPS stage may use fewer).
+    agents: u32,
 }
 
 pub fn serve(args: &ServeArgs) -> Result<()> {
@@ -89,6 +91,7 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
         turn_timeout: Duration::from_millis(args.turn_timeout_ms),
         refused: 0,
         inert: vec![false; n as usize],
+        agents: n,
         cfg,
     };
     let parent = std::os::unix::process::parent_id();
@@ -119,9 +122,10 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
                         modules,
                         beta,
                     }) => {
-                        if modules != n {
+                        let here = w.initial.module_count() as u32;
+                        if modules != here {
                             bail!(
-                                "episode {episode} asks for {modules} modules, this world has {n}"
+                                "episode {episode} asks for {modules} modules, this world has {here}"
                             );
                         }
                         let done = match w.cfg.execution {
@@ -367,6 +371,27 @@ impl World {
                     .context("the coordinator sent a generator state that is not one")?;
                 self.send_rng()
             }
+            CoordinatorToWorld::Stage {
+                stage,
+                seed,
+                modules,
+                obstacles,
+            } => {
+                let answer = match self.set_stage(seed, &modules, &obstacles) {
+                    Ok(()) => WorldToCoordinator::StageReady {
+                        stage,
+                        modules: modules.len() as u32,
+                    },
+                    Err(why) => WorldToCoordinator::Problem {
+                        message: format!("stage {stage} refused: {why}"),
+                    },
+                };
+                self.t.send_ctrl(
+                    Peer::Coordinator,
+                    &encode(Direction::WorldToCoordinator, &answer),
+                )?;
+                Ok(())
+            }
             CoordinatorToWorld::SetInert { module, inert } => {
                 match self.inert.get_mut(module as usize) {
                     Some(slot) => *slot = inert,
@@ -382,6 +407,45 @@ impl World {
                 Ok(())
             }
         }
+    }
+
+    /// IGAPS: takes stage robot `modules` on `obstacles` and re-seeds the generator;
+    /// refuses a robot larger than the swarm, with two modules in a cell or a module on
+    /// an obstacle, or not face-connected.
+    fn set_stage(
+        &mut self,
+        seed: u64,
+        modules: &[(i32, i32)],
+        obstacles: &[(i32, i32)],
+    ) -> std::result::Result<(), String> {
+        let n = modules.len();
+        if n == 0 || n > self.agents as usize {
+            return Err(format!(
+                "{n} modules, the swarm has 1..={} agents",
+                self.agents
+            ));
+        }
+        let pos = |v: &[(i32, i32)]| -> Vec<crate::Pos> {
+            v.iter().map(|&(x, y)| crate::Pos::new(x, y)).collect()
+        };
+        let (m, o) = (pos(modules), pos(obstacles));
+        let cells: std::collections::HashSet<crate::Pos> = m.iter().copied().collect();
+        if cells.len() != n {
+            return Err("two modules in one cell".into());
+        }
+        if o.iter().any(|p| cells.contains(p)) {
+            return Err("a module on an obstacle".into());
+        }
+        let lattice = Lattice::new(m, o);
+        if !lattice.is_connected() {
+            return Err("the robot is not face-connected".into());
+        }
+        self.lattice = lattice.clone();
+        self.initial = lattice;
+        self.rng = rng::stream(seed, Stream::World);
+        self.order = (0..n as u32).collect();
+        self.inert = vec![false; n];
+        Ok(())
     }
 
     fn send_rng(&mut self) -> Result<()> {

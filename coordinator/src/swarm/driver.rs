@@ -4,6 +4,7 @@
 use super::supervisor::{bin_dir, Event, Supervisor};
 use crate::checkpoint::{self, Checkpoint};
 use crate::engine::EpisodeResult;
+use crate::igaps::StagePlan;
 use crate::output::{curve_csv_events, RunDir};
 use crate::train::CheckpointOptions;
 use crate::train::{progress_bar, smoothed, Summary};
@@ -83,12 +84,36 @@ struct SpawnSpec {
     common: Vec<String>,
 }
 
+/// Heartbeats: the coordinator pings every watched agent each `interval`; an agent that
+/// left two pings unanswered for longer than the agent timeout is taken for hung.
+struct Heartbeats {
+    interval: Duration,
+    last_round: Instant,
+    nonce: u64,
+    /// Per module: when it was last heard and how many pings it left unanswered since;
+    /// `None` while it is not watched (not registered yet, or gone).
+    watch: Vec<Option<(Instant, u32)>>,
+}
+
 struct Driver {
     t: IpcTransport,
     sup: Supervisor,
+    /// Agents in use (an IGAPS stage's size; else the robot's).
     n: u32,
+    /// Agents the run's layout has room for (the target robot's modules).
+    agents: u32,
+    /// The seed of the stage under way (the run's seed outside IGAPS): restarted agents
+    /// without a checkpoint draw from its streams.
+    stage_seed: u64,
+    hb: Heartbeats,
+    /// Modules whose first process was started (fault injection is for that one only).
+    started: Vec<bool>,
+    /// Test-only fault injection (see [`SwarmOptions::misbehave`]).
+    misbehave: Vec<(u32, String)>,
     step_timeout: Duration,
     interrupted: bool,
+    /// The run stops after this episode as asked (`--stop-after`), not interrupted.
+    stopped_as_asked: bool,
     layout: SwarmLayout,
     on_failure: OnAgentFailure,
     restart_budget: u32,
@@ -147,7 +172,11 @@ impl Driver {
                     }
                 }
             }
-            if let Some(msg) = self.t.recv(Duration::from_millis(20))? {
+            let msg = self.t.recv(Duration::from_millis(20))?;
+            if let Some(up) = self.heartbeat(msg.is_none()) {
+                return Ok(Some(up));
+            }
+            if let Some(msg) = msg {
                 match msg {
                     Incoming::Ctrl(bytes) => {
                         let dir = direction_of(&bytes);
@@ -157,6 +186,11 @@ impl Driver {
                             decode(Direction::AgentToCoordinator, &bytes).map(Up::Agent)
                         };
                         match up {
+                            Ok(Up::Agent(AgentToCoordinator::Pong { module, .. })) => {
+                                if let Some(Some(w)) = self.hb.watch.get_mut(module as usize) {
+                                    *w = (Instant::now(), 0);
+                                }
+                            }
                             Ok(u) => return Ok(Some(u)),
                             Err(e @ DecodeError::Version { .. }) => {
                                 bail!("a process of the run speaks another protocol: {e}")
@@ -176,6 +210,57 @@ impl Driver {
                 return Ok(None);
             }
         }
+    }
+
+    /// Sends the heartbeat pings when due; with the inbox `drained` (every answer so far
+    /// read), reports (and kills) an agent that stopped answering them.
+    fn heartbeat(&mut self, drained: bool) -> Option<Up> {
+        let now = Instant::now();
+        if now.duration_since(self.hb.last_round) >= self.hb.interval {
+            self.hb.last_round = now;
+            self.hb.nonce += 1;
+            let ping = encode(
+                Direction::CoordinatorToAgent,
+                &CoordinatorToAgent::Ping {
+                    nonce: self.hb.nonce,
+                },
+            );
+            for i in 0..self.n {
+                if self.dead[i as usize] {
+                    continue;
+                }
+                if let Some((_, unanswered)) = &mut self.hb.watch[i as usize] {
+                    match self.t.send_ctrl(Peer::Agent(i), &ping) {
+                        Ok(()) => *unanswered += 1,
+                        Err(e) => tracing::debug!(module = i, error = %e, "ping not sent"),
+                    }
+                }
+            }
+        }
+        if !drained {
+            return None;
+        }
+        for i in 0..self.n {
+            let Some((heard, unanswered)) = self.hb.watch[i as usize] else {
+                continue;
+            };
+            let silent = now.duration_since(heard);
+            if self.dead[i as usize] || unanswered < 2 || silent <= self.agent_timeout {
+                continue;
+            }
+            self.hb.watch[i as usize] = None;
+            self.kill_silent(&[i], "heartbeats");
+            return Some(Up::Died(
+                i,
+                format!("no answer to {unanswered} heartbeats in {silent:?}"),
+            ));
+        }
+        None
+    }
+
+    /// Watches agent `i`'s heartbeats from now on.
+    fn watch(&mut self, i: u32) {
+        self.hb.watch[i as usize] = Some((Instant::now(), 0));
     }
 
     /// The next upstream message, or an error after the step timeout.
@@ -200,6 +285,7 @@ impl Driver {
             return Ok(());
         }
         self.dead[i as usize] = true;
+        self.hb.watch[i as usize] = None;
         tracing::warn!(
             module = i,
             detected_unix_ms = unix_ms() as u64,
@@ -266,39 +352,44 @@ impl Driver {
             .context("sending to the world-server")
     }
 
-    /// Waits until the world and every agent said hello, and welcomes them.
-    fn register(&mut self) -> Result<()> {
-        let mut world = false;
-        let mut agents = vec![false; self.n as usize];
-        let mut left = self.n as usize + 1;
-        while left > 0 {
+    /// Waits until the world (if `world`) and the agents `ids` said hello, and welcomes
+    /// them. An agent's hello must come from the process started for it.
+    fn register(&mut self, world: bool, ids: &[u32]) -> Result<()> {
+        let mut world_left = world;
+        let mut waiting: Vec<u32> = ids.to_vec();
+        while world_left || !waiting.is_empty() {
             if self.interrupted {
                 bail!("interrupted during start-up");
             }
             match self.next("every process to register")? {
-                Up::World(WorldToCoordinator::Hello { modules, .. }) if !world => {
-                    if modules != self.n {
+                Up::World(WorldToCoordinator::Hello { modules, .. }) if world_left => {
+                    if modules != self.agents {
                         bail!(
                             "the world-server has {modules} modules, the swarm {}",
-                            self.n
+                            self.agents
                         );
                     }
-                    world = true;
-                    left -= 1;
+                    world_left = false;
                     self.to_world(&CoordinatorToWorld::Welcome)?;
                 }
                 Up::Agent(AgentToCoordinator::Hello { module, pid })
-                    if module < self.n && !agents[module as usize] =>
+                    if waiting.contains(&module) =>
                 {
                     let expected = self.sup.pid(Peer::Agent(module));
                     if expected.is_some_and(|p| p != pid) {
                         bail!("a process (pid {pid}) claims module {module}, which was started as pid {expected:?}");
                     }
-                    agents[module as usize] = true;
-                    left -= 1;
+                    waiting.retain(|&m| m != module);
                     self.tell_agent(module, &CoordinatorToAgent::Welcome)?;
+                    self.watch(module);
                 }
-                Up::Died(i, why) => bail!("agent {i} died during start-up ({why})"),
+                Up::Died(i, why) if ids.contains(&i) => {
+                    bail!("agent {i} died during start-up ({why})")
+                }
+                Up::Died(i, why) => self.on_death(i, &why)?,
+                Up::World(WorldToCoordinator::AgentSilent { module, episode }) => {
+                    self.silent(module, episode)?
+                }
                 Up::World(m) => {
                     bail!("unexpected message from the world-server during start-up: {m:?}")
                 }
@@ -306,6 +397,21 @@ impl Driver {
             }
         }
         Ok(())
+    }
+
+    /// Starts agent process `i` (with the run's fault injection if it is the module's
+    /// first), logging to `logs/agent-{i}{suffix}.log`.
+    fn spawn_agent(&mut self, i: u32, suffix: &str) -> Result<u32> {
+        let spec = self.spawn.as_ref().context("no spawn specification")?;
+        let mut args = [spec.common.clone(), vec!["--module".into(), i.to_string()]].concat();
+        if !std::mem::replace(&mut self.started[i as usize], true) {
+            for (_, how) in self.misbehave.iter().filter(|(m, _)| *m == i) {
+                args.extend(["--misbehave".to_string(), how.clone()]);
+            }
+        }
+        let program = spec.bins.join("agent");
+        let log = spec.logs.join(format!("agent-{i}{suffix}.log"));
+        self.sup.spawn(Peer::Agent(i), &program, &args, &log)
     }
 
     /// Collects one message of each living agent that `pick` accepts (`pick` returns the
@@ -604,34 +710,9 @@ impl Driver {
         if let Err(e) = ipc::cleanup_dead_nodes(&self.layout) {
             tracing::warn!(error = %e, "cleanup of dead nodes failed");
         }
-        let spec = self.spawn.as_ref().context("no spawn specification")?;
-        let mut args = spec.common.clone();
-        args.extend(["--module".to_string(), i.to_string()]);
-        let program = spec.bins.join("agent");
-        let log = spec.logs.join(format!("agent-{i}.restart-{}.log", k + 1));
-        let _ = spec;
-        let pid = self.sup.spawn(Peer::Agent(i), &program, &args, &log)?;
-        let started = Instant::now();
-        loop {
-            if started.elapsed() > Duration::from_secs(20) {
-                bail!("restarted agent {i} did not register");
-            }
-            match self.poll("a restarted agent to register", Duration::from_secs(1))? {
-                Some(Up::Agent(AgentToCoordinator::Hello { module, pid: p }))
-                    if module == i && p == pid =>
-                {
-                    break
-                }
-                Some(Up::Died(j, why)) if j == i => bail!("restarted agent {i} died: {why}"),
-                Some(Up::Died(j, why)) => self.on_death(j, &why)?,
-                Some(Up::Agent(m)) => tracing::warn!(?m, "unexpected message during a restart"),
-                Some(Up::World(m)) => {
-                    tracing::warn!(?m, "unexpected world message during a restart")
-                }
-                None => {}
-            }
-        }
-        self.tell_agent(i, &CoordinatorToAgent::Welcome)?;
+        let pid = self.spawn_agent(i, &format!(".restart-{}", k + 1))?;
+        self.register(false, &[i])
+            .with_context(|| format!("restarted agent {i} (pid {pid}) did not register"))?;
         // The policy: pooled, the live pooled one (from any living agent); else the last
         // checkpoint's, else the initial one. The stream: the last checkpoint's.
         let mut policy = None;
@@ -660,7 +741,7 @@ impl Driver {
             .and_then(|c| c.module_rngs.get(i as usize).cloned())
             .unwrap_or_else(|| {
                 shared::rng::save_state(&shared::rng::stream(
-                    cfg.seed,
+                    self.stage_seed,
                     shared::rng::Stream::Module(i),
                 ))
             });
@@ -710,6 +791,124 @@ impl Driver {
             }
         }
         Ok(false)
+    }
+
+    /// IGAPS: puts stage `k` of `plan` in place. The world takes the stage's robot and
+    /// seed; agents the stage adds are started and registered; with `prev` (the policies
+    /// the previous stage ended with: one pooled, or one per module), every agent of the
+    /// stage takes `prev[i mod prev.len()]` and the stage seed's stream for module `i`,
+    /// exactly as the engine builds a stage (`igaps::stage_engine`).
+    fn enter_stage(
+        &mut self,
+        plan: &crate::igaps::StagePlan,
+        k: usize,
+        prev: Option<Vec<Vec<u8>>>,
+    ) -> Result<()> {
+        let size = plan.size(k);
+        let seed = plan.seed(k);
+        let lattice = plan.lattice(k);
+        let xy = |v: &[world::Pos]| v.iter().map(|p| (p.x, p.y)).collect::<Vec<_>>();
+        self.to_world(&CoordinatorToWorld::Stage {
+            stage: k as u32,
+            seed,
+            modules: xy(lattice.positions()),
+            obstacles: xy(lattice.obstacles()),
+        })?;
+        loop {
+            match self.next("the world-server to set up the stage")? {
+                Up::World(WorldToCoordinator::StageReady { stage, modules })
+                    if stage == k as u32 && modules == size =>
+                {
+                    break
+                }
+                Up::World(WorldToCoordinator::Problem { message }) => {
+                    bail!("world-server: {message}")
+                }
+                Up::Died(i, why) => self.on_death(i, &why)?,
+                other => bail!(
+                    "unexpected while setting up stage {k}: {}",
+                    describe(&other)
+                ),
+            }
+        }
+        // Agents of modules new in this stage, and of modules whose agent is gone.
+        let fresh: Vec<u32> = (0..size)
+            .filter(|&i| i >= self.n || self.dead[i as usize])
+            .collect();
+        if !fresh.is_empty() {
+            tracing::info!(stage = k, agents = ?fresh, "starting the stage's new agent processes");
+        }
+        for &i in &fresh {
+            self.spawn_agent(i, if i >= self.n { "" } else { ".stage" })?;
+        }
+        self.register(false, &fresh)?;
+        self.n = size;
+        for &i in &fresh {
+            self.dead[i as usize] = false;
+        }
+        self.stage_seed = seed;
+        if let Some(prev) = prev.filter(|p| !p.is_empty()) {
+            for i in 0..size {
+                let rng = shared::rng::save_state(&shared::rng::stream(
+                    seed,
+                    shared::rng::Stream::Module(i),
+                ));
+                let policy = prev[i as usize % prev.len()].clone();
+                self.tell_agent(i, &CoordinatorToAgent::RestoreState { policy, rng })?;
+            }
+            let got = self.collect("the agents to take the stage's policies", |m| match m {
+                AgentToCoordinator::Restored { module } => Ok((module, ())),
+                other => Err(other),
+            })?;
+            if got.iter().take(size as usize).any(Option::is_none) {
+                bail!("an agent failed while taking stage {k}'s policies");
+            }
+        }
+        tracing::info!(stage = k, modules = size, seed, "IGAPS stage set up");
+        Ok(())
+    }
+
+    /// The policies the agents of the stage under way hold (policy file bytes): the
+    /// pooled one, or one per module; a module whose agent is gone gets its policy from
+    /// the last checkpoint, else the configuration's initial one.
+    fn stage_policies(&mut self, cfg: &RunConfig, beta: f64) -> Result<Vec<Vec<u8>>> {
+        let ask: Vec<u32> = match cfg.learning {
+            Learning::Pooled => self.living().take(1).collect(),
+            Learning::Independent => self.living().collect(),
+        };
+        for &i in &ask {
+            self.tell_agent(i, &CoordinatorToAgent::DumpState { episode: 0 })?;
+        }
+        let mut got = self.collect_from(&ask, "the agents' policies", |m| match m {
+            AgentToCoordinator::State { module, policy, .. } => Ok((module, policy)),
+            other => Err(other),
+        })?;
+        let count = match cfg.learning {
+            Learning::Pooled => 1,
+            Learning::Independent => self.n as usize,
+        };
+        let mut out = Vec::with_capacity(count);
+        for i in 0..count {
+            let live = match cfg.learning {
+                Learning::Pooled => got.iter_mut().find_map(Option::take),
+                Learning::Independent => got[i].take(),
+            };
+            let p = match live {
+                Some(p) => p,
+                None => match self
+                    .last_checkpoint
+                    .as_ref()
+                    .and_then(|c| c.policies.get(i))
+                {
+                    Some(p) => p.clone(),
+                    None => agent::init::initial_policy(cfg)?
+                        .to_file(beta, "initial")
+                        .to_bytes(),
+                },
+            };
+            out.push(p);
+        }
+        Ok(out)
     }
 
     /// Asks agents to write their policies; waits for them. A module whose agent is gone
@@ -782,20 +981,29 @@ fn describe(u: &Up) -> String {
 
 /// Runs `cfg` as a swarm of processes; writes the same files as `coordinator train`.
 pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<Summary> {
-    if cfg.algorithm == Algorithm::Igaps {
-        bail!(
-            "IGAPS in the swarm is not implemented yet: use `coordinator train --algorithm igaps`"
-        );
-    }
     let lattice = world::format::initial_lattice(&cfg.robot)?;
     let n = lattice.module_count() as u32;
-    // Validate the policy set-up here, where the error is easiest to read.
+    // Validate the policy set-up and the IGAPS schedule here, where the error is easiest
+    // to read.
     agent::init::initial_policy(cfg)?;
+    let plan = if cfg.algorithm == Algorithm::Igaps {
+        Some(StagePlan::new(cfg, lattice)?)
+    } else {
+        None
+    };
     let resumed = if opts.checkpoints.resume {
         let path = dir.path(checkpoint::FILE_NAME);
         let name = path.display().to_string();
         let ck = Checkpoint::load(&path)?;
-        ck.expect_run(&cfg.to_toml(), n, &name)?;
+        let modules = match &plan {
+            Some(plan) => {
+                let (k, _) = crate::igaps::checkpoint_stage(plan, &ck.rows().0)
+                    .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+                plan.size(k)
+            }
+            None => n,
+        };
+        ck.expect_run(&cfg.to_toml(), modules, &name)?;
         Some(ck)
     } else {
         dir.write("run.toml", cfg.to_toml().as_bytes())?;
@@ -815,12 +1023,25 @@ pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<S
     let t = IpcTransport::open(&layout, Peer::Coordinator, &IpcOptions::default())
         .context("opening the coordinator's endpoint")?;
     let sup = Supervisor::new()?;
+    let interval =
+        (opts.agent_timeout / 2).clamp(Duration::from_millis(100), Duration::from_secs(5));
     let mut d = Driver {
         t,
         sup,
         n,
+        agents: n,
+        stage_seed: cfg.seed,
+        hb: Heartbeats {
+            interval,
+            last_round: Instant::now(),
+            nonce: 0,
+            watch: vec![None; n as usize],
+        },
+        started: vec![false; n as usize],
+        misbehave: opts.misbehave.clone(),
         step_timeout: opts.step_timeout,
         interrupted: false,
+        stopped_as_asked: false,
         layout: layout.clone(),
         on_failure: opts.on_agent_failure,
         restart_budget: opts.restart_budget,
@@ -832,7 +1053,16 @@ pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<S
         spawn: None,
         last_checkpoint: None,
     };
-    let result = drive(&mut d, cfg, dir, &config_path, &run_id, opts, resumed);
+    let result = drive(
+        &mut d,
+        cfg,
+        plan.as_ref(),
+        dir,
+        &config_path,
+        &run_id,
+        opts,
+        resumed,
+    );
     // Stop everyone, whatever happened.
     let _ = d.to_world(&CoordinatorToWorld::Shutdown);
     let _ = d.to_agents(&CoordinatorToAgent::Shutdown);
@@ -851,9 +1081,22 @@ pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<S
     result
 }
 
+/// Where a run stands: its rows and events so far, and (IGAPS) its stages.
+#[derive(Default)]
+struct Progress {
+    rows: Vec<EpisodeResult>,
+    events: Vec<String>,
+    /// IGAPS: the stages finished, the stage under way and the episode it began at.
+    stages: Vec<crate::igaps::StageRecord>,
+    stage: usize,
+    stage_start: usize,
+}
+
+#[allow(clippy::too_many_arguments)]
 fn drive(
     d: &mut Driver,
     cfg: &RunConfig,
+    plan: Option<&StagePlan>,
     dir: &RunDir,
     config_path: &std::path::Path,
     run_id: &str,
@@ -863,12 +1106,11 @@ fn drive(
     let bins = bin_dir()?;
     let logs = dir.path("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
-    let n = d.n;
     let common = vec![
         "--run-id".to_string(),
         run_id.to_string(),
         "--agents".into(),
-        n.to_string(),
+        d.agents.to_string(),
         "--config".into(),
         config_path.display().to_string(),
     ];
@@ -886,115 +1128,188 @@ fn drive(
         .concat(),
         &logs.join("world.log"),
     )?;
-    for i in 0..d.n {
-        let mut args = [common.clone(), vec!["--module".into(), i.to_string()]].concat();
-        for (_, how) in opts.misbehave.iter().filter(|(m, _)| *m == i) {
-            args.extend(["--misbehave".to_string(), how.clone()]);
-        }
-        d.sup.spawn(
-            Peer::Agent(i),
-            &bins.join("agent"),
-            &args,
-            &logs.join(format!("agent-{i}.log")),
-        )?;
-    }
     d.spawn = Some(SpawnSpec {
         bins: bins.clone(),
         logs: logs.clone(),
         common,
     });
+
+    // Where the run starts: from scratch, or where the checkpoint says; IGAPS: in which
+    // stage, and whether at its start (the checkpoint then holds the previous stage's
+    // policies, which the new stage takes over).
+    let mut p = Progress::default();
+    let mut boundary = false;
+    if let Some(ck) = &resumed {
+        (p.rows, p.events) = ck.rows();
+    }
+    if let Some(plan) = plan {
+        let pos = plan
+            .position(&p.rows)
+            .map_err(|e| anyhow::anyhow!("the checkpoint's curve: {e}"))?;
+        p.stages = pos.done;
+        (p.stage, p.stage_start) = match pos.current {
+            Some((k, start)) => (k, start as usize),
+            None => (plan.stages() - 1, p.rows.len()),
+        };
+        boundary = resumed.is_some()
+            && pos.current.is_some_and(|(k, _)| k > 0)
+            && p.stage_start == p.rows.len();
+        if pos.current.is_none() {
+            // Every stage is over: the last one's state is in the checkpoint.
+            p.stages.pop();
+            p.stage_start = crate::igaps::stage_start(&p.rows, plan.size(p.stage));
+        }
+        d.n = plan.size(p.stage);
+    }
+    let first: Vec<u32> = (0..d.n).collect();
+    for &i in &first {
+        d.spawn_agent(i, "")?;
+    }
     let saved = d.step_timeout;
     d.step_timeout = opts.start_timeout;
-    d.register()?;
+    d.register(true, &first)?;
     d.step_timeout = saved;
-
-    let (mut rows, mut events) = (Vec::new(), Vec::new());
-    let mut first = 0;
+    if let Some(plan) = plan {
+        let prev = if boundary {
+            resumed.as_ref().map(|ck| ck.policies.clone())
+        } else {
+            None
+        };
+        d.enter_stage(plan, p.stage, prev)?;
+    }
     if let Some(ck) = resumed {
-        d.restore(cfg, &ck)?;
-        (rows, events) = ck.rows();
-        first = ck.episodes_done;
-        tracing::info!(episodes_done = first, "resumed");
+        if !boundary {
+            d.restore(cfg, &ck)?;
+        }
+        tracing::info!(episodes_done = ck.episodes_done, "resumed");
         d.last_checkpoint = Some(ck);
     }
-    let ck_path = dir.path(checkpoint::FILE_NAME);
-    let every = opts.checkpoints.every;
     let pb = progress_bar(
         u64::from(cfg.episodes),
         &format!("swarm {}", cfg.algorithm.name()),
     );
-    pb.set_position(u64::from(first));
+    pb.set_position(p.rows.len() as u64);
     let t0 = Instant::now();
-    let mut result = Ok(());
-    for e in first..cfg.episodes {
-        if d.interrupted {
-            break;
-        }
-        let beta = cfg.beta.at(e, cfg.episodes);
-        d.events.clear();
-        let outcome = d
-            .episode(cfg, e, beta)
-            .and_then(|r| d.after_failures(cfg, beta).map(|()| r));
-        match outcome {
-            Ok(r) => {
-                rows.push(r);
-                events.push(d.events.join(";"));
-            }
-            Err(err) => {
-                result = Err(err);
-                break;
-            }
-        }
-        pb.inc(1);
-        if e % 16 == 0 || e + 1 == cfg.episodes {
-            pb.set_message(format!(
-                "reward (mean of last 100) {:.2}",
-                smoothed(&rows, 100)
-            ));
-        }
-        let done = e + 1;
-        let periodic = every > 0 && done % every == 0 && done < cfg.episodes;
-        if periodic || (d.interrupted && done < cfg.episodes) {
-            match d.checkpoint(cfg, done, &rows, &events) {
-                Ok(Some(ck)) => {
-                    ck.save(&ck_path).context("writing the checkpoint")?;
-                    dir.write("curve.csv", curve_csv_events(&rows, &events).as_bytes())?;
-                    d.last_checkpoint = Some(ck);
-                }
-                Ok(None) => {}
-                Err(err) => {
-                    result = Err(err.context(format!("checkpoint after episode {done}")));
-                    break;
-                }
-            }
-        }
-    }
+    let result = episodes(d, cfg, plan, dir, opts, &pb, &mut p);
     pb.finish_and_clear();
     let seconds = t0.elapsed().as_secs_f64();
     // The curve so far is kept even when the run stopped early.
-    dir.write("curve.csv", curve_csv_events(&rows, &events).as_bytes())?;
+    dir.write("curve.csv", curve_csv_events(&p.rows, &p.events).as_bytes())?;
     dir.write(
         "timings.csv",
         format!(
             "what,seconds\ntotal,{seconds:.6}\nper_episode,{:.9}\n",
-            seconds / rows.len().max(1) as f64
+            seconds / p.rows.len().max(1) as f64
         )
         .as_bytes(),
     )?;
+    if plan.is_some() {
+        dir.write("stages.csv", crate::igaps::stages_csv(&p.stages).as_bytes())?;
+    }
     result?;
-    if d.interrupted && (rows.len() as u32) < cfg.episodes {
+    if d.stopped_as_asked && (p.rows.len() as u32) < cfg.episodes {
+        return Ok(Summary::of(&p.rows, seconds).stopped(p.rows.len() as u32));
+    }
+    if d.interrupted && (p.rows.len() as u32) < cfg.episodes {
         bail!(
             "interrupted after {} episodes; checkpoint written, continue with --resume {}",
-            rows.len(),
+            p.rows.len(),
             dir.dir.display()
         );
     }
-    let done = rows.len() as u32;
-    if let Some(ck) = d.checkpoint(cfg, done, &rows, &events)? {
-        ck.save(&ck_path).context("writing the final checkpoint")?;
+    let done = p.rows.len() as u32;
+    if let Some(ck) = d.checkpoint(cfg, done, &p.rows, &p.events)? {
+        ck.save(&dir.path(checkpoint::FILE_NAME))
+            .context("writing the final checkpoint")?;
         d.last_checkpoint = Some(ck);
     }
     let beta = cfg.beta.at(cfg.episodes.saturating_sub(1), cfg.episodes);
     d.save_policies(cfg, dir, beta)?;
-    Ok(Summary::of(&rows, seconds))
+    if plan.is_some() {
+        crate::igaps::print_stages(&p.stages);
+    }
+    Ok(Summary::of(&p.rows, seconds))
+}
+
+/// The run's episodes from where `p` stands to the end (or an interrupt), stage after
+/// stage for IGAPS, with checkpoints every `opts.checkpoints.every` episodes.
+fn episodes(
+    d: &mut Driver,
+    cfg: &RunConfig,
+    plan: Option<&StagePlan>,
+    dir: &RunDir,
+    opts: &SwarmOptions,
+    pb: &indicatif::ProgressBar,
+    p: &mut Progress,
+) -> Result<()> {
+    let ck_path = dir.path(checkpoint::FILE_NAME);
+    let every = opts.checkpoints.every;
+    loop {
+        let e = p.rows.len() as u32;
+        let beta = cfg.beta.at(e, cfg.episodes);
+        match plan {
+            Some(plan) => {
+                let stage_rows = &p.rows[p.stage_start..];
+                if let Some(end) = plan.over(p.stage, p.stage_start as u32, stage_rows) {
+                    let rec = plan.record(p.stage, p.stage_start as u32, stage_rows, end);
+                    tracing::info!(
+                        stage = rec.stage,
+                        modules = rec.modules,
+                        episodes = rec.episodes,
+                        end = end.name(),
+                        final_mean = rec.final_mean,
+                        "IGAPS stage done"
+                    );
+                    p.stages.push(rec);
+                    if plan.is_last(p.stage) {
+                        return Ok(());
+                    }
+                    if d.interrupted {
+                        // The checkpoint below holds this stage's state: a resumed run
+                        // starts the next stage from it.
+                        return Ok(());
+                    }
+                    let prev = d.stage_policies(cfg, beta)?;
+                    p.stage += 1;
+                    p.stage_start = p.rows.len();
+                    d.enter_stage(plan, p.stage, Some(prev))?;
+                    continue;
+                }
+            }
+            None if e >= cfg.episodes => return Ok(()),
+            None => {}
+        }
+        if d.interrupted {
+            return Ok(());
+        }
+        d.events.clear();
+        let r = d.episode(cfg, e, beta)?;
+        d.after_failures(cfg, beta)?;
+        p.rows.push(r);
+        p.events.push(d.events.join(";"));
+        pb.inc(1);
+        if e % 16 == 0 || e + 1 == cfg.episodes {
+            pb.set_message(format!(
+                "{} modules, reward (mean of last 100) {:.2}",
+                r.modules,
+                smoothed(&p.rows, 100)
+            ));
+        }
+        let done = e + 1;
+        if opts.checkpoints.stops_at(done, cfg.episodes) {
+            d.interrupted = true;
+            d.stopped_as_asked = true;
+        }
+        let periodic = every > 0 && done % every == 0 && done < cfg.episodes;
+        if periodic || (d.interrupted && done < cfg.episodes) {
+            let ck = d
+                .checkpoint(cfg, done, &p.rows, &p.events)
+                .with_context(|| format!("checkpoint after episode {done}"))?;
+            if let Some(ck) = ck {
+                ck.save(&ck_path).context("writing the checkpoint")?;
+                dir.write("curve.csv", curve_csv_events(&p.rows, &p.events).as_bytes())?;
+                d.last_checkpoint = Some(ck);
+            }
+        }
+    }
 }

@@ -35,4 +35,6 @@ pub enum AgentToCoordinator {
     },
     /// I took the state of a `RestoreState`.
     Restored { module: u32 },
+    /// Answer to `Ping`.
+    Pong { module: u32, nonce: u64 },
 }

@@ -36,4 +36,6 @@ pub enum CoordinatorToAgent {
     /// Resume or restart: take this policy (policy file bytes) and random generator
     /// state (`shared::rng::save_state`) as yours (answer `Restored`).
     RestoreState { policy: Vec<u8>, rng: Vec<u8> },
+    /// Heartbeat: answer `Pong` with the same `nonce` (at any time, also mid-episode).
+    Ping { nonce: u64 },
 }

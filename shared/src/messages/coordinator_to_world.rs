@@ -23,4 +23,14 @@ pub enum CoordinatorToWorld {
     /// module is a passive block, it keeps its cell but gets no turns; or it is back.
     /// No answer.
     SetInert { module: u32, inert: bool },
+    /// IGAPS: from now on the robot is stage `stage`'s: `modules` (module `i` at
+    /// `modules[i]`, at most the swarm's size) on `obstacles`, and the world's generator
+    /// is re-seeded with `seed` (`shared::rng::stream(seed, Stream::World)`); every module
+    /// is active. Answer `StageReady` (or `Problem` for a robot that breaks the rules).
+    Stage {
+        stage: u32,
+        seed: u64,
+        modules: Vec<(i32, i32)>,
+        obstacles: Vec<(i32, i32)>,
+    },
 }

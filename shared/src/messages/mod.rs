@@ -16,7 +16,7 @@ use crate::transport::HotFrame;
 use serde::{de::DeserializeOwned, Serialize};
 
 /// Version of the swarm protocol; processes of different versions refuse each other.
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// The direction tags of control messages.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -22,4 +22,6 @@ pub enum WorldToCoordinator {
     Rng { rng: Vec<u8> },
     /// Agent `module` did not answer its turn in time; I now treat it as inert.
     AgentSilent { module: u32, episode: u32 },
+    /// The robot of IGAPS stage `stage` (of `modules` modules) is in place.
+    StageReady { stage: u32, modules: u32 },
 }
