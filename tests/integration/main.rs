@@ -4,4 +4,5 @@
 mod cli;
 mod experiment;
 mod reliability;
+mod stages;
 mod swarm;

@@ -127,7 +127,7 @@ fn a_killed_agent_stops_the_run_cleanly() {
     let s = Scratch::new("kill");
     let run_id = unique("kill");
     let out = s.join("out").display().to_string();
-    let mut child = std::process::Command::new(integration_tests::bin("coordinator"))
+    let child = std::process::Command::new(integration_tests::bin("coordinator"))
         .args([
             "swarm",
             "--modules",

@@ -91,7 +91,7 @@ impl Run {
         String::from_utf8_lossy(&self.out.stderr).into_owned()
     }
 
-    fn report(&self) -> String {
+    pub fn report(&self) -> String {
         format!(
             "command: {}\nstatus: {:?}\n--- stdout ---\n{}\n--- stderr ---\n{}",
             self.cmd,
