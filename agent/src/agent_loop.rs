@@ -341,7 +341,11 @@ fn misbehave(how: &str, t: &mut IpcTransport, me: u32, e: u32, step: u32) -> Res
             }
         }
         "garbage" => {
-            t.send_ctrl(Peer::Coordinator, &[1, 2, 0, 0xff, 0xff, 0xff, 0xff, 0xff])?;
+            // A control message of this protocol version whose body does not decode.
+            let mut g = vec![Direction::AgentToCoordinator as u8];
+            g.extend_from_slice(&shared::messages::PROTOCOL_VERSION.to_le_bytes());
+            g.extend_from_slice(&[0xff; 5]);
+            t.send_ctrl(Peer::Coordinator, &g)?;
             let mut f = AgentToWorld::Act {
                 module: me,
                 episode: e,

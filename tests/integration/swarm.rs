@@ -291,3 +291,87 @@ fn the_seeds_asynchronous_policy_runs_in_the_swarm_like_in_the_engine() {
         ],
     );
 }
+
+/// An agent that hangs (SIGSTOP) while it owes nothing in particular (asynchronous
+/// episode, the others still acting) is found by the coordinator's heartbeats within
+/// about the agent timeout, and `abort` stops the run cleanly.
+#[test]
+fn a_stopped_agent_is_found_by_heartbeats() {
+    let s = Scratch::new("heartbeat");
+    let run_id = unique("heartbeat");
+    let base = s.join("base");
+    let b = base.display().to_string();
+    run(
+        "coordinator",
+        &[
+            "train",
+            "--execution",
+            "async",
+            "--modules",
+            "4",
+            "--episodes",
+            "3",
+            "--steps",
+            "40",
+            "--out",
+            &b,
+        ],
+    )
+    .ok();
+    // 100 ms between a module's actions: an episode lasts about 4 s.
+    let toml = std::fs::read_to_string(base.join("run.toml")).expect("run.toml");
+    assert!(toml.contains("period = 1.0"), "{toml}");
+    let cfg = s.join("slow.toml");
+    std::fs::write(&cfg, toml.replace("period = 1.0", "period = 100.0")).expect("write");
+    let out = s.join("out").display().to_string();
+    let child = std::process::Command::new(integration_tests::bin("coordinator"))
+        .args([
+            "swarm",
+            "--config",
+            &cfg.display().to_string(),
+            "--out",
+            &out,
+            "--run-id",
+            &run_id,
+            "--on-agent-failure",
+            "abort",
+            "--agent-timeout-ms",
+            "1000",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start coordinator");
+    // Wait until agent 2 runs, then stop it a little into the first episode.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    let pid = loop {
+        if let Some(p) = processes_with(&run_id)
+            .into_iter()
+            .find(|p| p.contains("agent") && p.contains("--module 2"))
+        {
+            break p.split(':').next().unwrap_or_default().to_string();
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "agent 2 never started"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    std::thread::sleep(std::time::Duration::from_millis(800));
+    let stopped = std::time::Instant::now();
+    let st = std::process::Command::new("kill")
+        .args(["-STOP", &pid])
+        .status()
+        .expect("kill");
+    assert!(st.success());
+    let r = child.wait_with_output().expect("wait");
+    let took = stopped.elapsed();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success(), "abort must fail the run\n{err}");
+    assert!(
+        err.contains("agent 2 failed (no answer to") && err.contains("abort"),
+        "{err}"
+    );
+    eprintln!("stopped agent found and the run stopped {took:?} after SIGSTOP");
+    assert_nothing_left(&run_id);
+}

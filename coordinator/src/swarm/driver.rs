@@ -258,6 +258,22 @@ impl Driver {
         None
     }
 
+    /// What the run's processes are doing (for the error of a stuck run): the
+    /// world-server, and every agent that is not simply asleep waiting.
+    fn stuck_report(&self) -> String {
+        let mut parts = vec![format!("world-server {}", self.sup.describe(Peer::World))];
+        for i in 0..self.n {
+            let d = self.sup.describe(Peer::Agent(i));
+            if !d.contains("(sleeping)") {
+                parts.push(format!("agent {i} {d}"));
+            }
+        }
+        if parts.len() == 1 {
+            parts.push(format!("all {} agents asleep", self.n));
+        }
+        parts.join("; ")
+    }
+
     /// Watches agent `i`'s heartbeats from now on.
     fn watch(&mut self, i: u32) {
         self.hb.watch[i as usize] = Some((Instant::now(), 0));
@@ -268,8 +284,9 @@ impl Driver {
         match self.poll(what, self.step_timeout)? {
             Some(u) => Ok(u),
             None => bail!(
-                "no progress for {:?} while waiting for {what}",
-                self.step_timeout
+                "no progress for {:?} while waiting for {what}; {}",
+                self.step_timeout,
+                self.stuck_report()
             ),
         }
     }

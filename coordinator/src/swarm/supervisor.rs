@@ -117,6 +117,36 @@ impl Supervisor {
         self.pids.get(&who).copied()
     }
 
+    /// What peer `who`'s process is doing, as the kernel tells (for a stuck run's
+    /// report): its state and the kernel function it waits in, e.g.
+    /// `pid 123 S (sleeping) in do_epoll_wait`.
+    pub fn describe(&self, who: Peer) -> String {
+        let Some(pid) = self.pid(who) else {
+            return "not started".into();
+        };
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+        // The state is the field after the parenthesised command name.
+        let state = stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().next())
+            .unwrap_or("?");
+        let name = match state {
+            "R" => "running",
+            "S" => "sleeping",
+            "D" => "in uninterruptible wait",
+            "T" | "t" => "stopped",
+            "Z" => "zombie",
+            _ => "gone or unknown",
+        };
+        let wchan = std::fs::read_to_string(format!("/proc/{pid}/wchan")).unwrap_or_default();
+        let wchan = if wchan.is_empty() || wchan == "0" {
+            String::new()
+        } else {
+            format!(" in {wchan}")
+        };
+        format!("pid {pid} {state} ({name}){wchan}")
+    }
+
     /// Sends `sig` to peer `who`'s process (for tests and fault injection).
     pub fn signal(&self, who: Peer, sig: i32) {
         if let Some(pid) = self.pid(who) {
