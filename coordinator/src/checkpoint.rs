@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 pub const MAGIC: &[u8; 8] = b"SRMRCKP\0";
-pub const FORMAT_VERSION: u16 = 1;
+pub const FORMAT_VERSION: u16 = 2;
 /// The file name of a run's checkpoint in its directory.
 pub const FILE_NAME: &str = "checkpoint.bin";
 
@@ -45,6 +45,34 @@ pub struct Checkpoint {
     pub world_rng: Vec<u8>,
     /// The curve so far, one row per episode done.
     pub curve: Vec<Row>,
+    /// Modules that are passive blocks (their agent failed and was not restarted): a
+    /// resumed swarm keeps them so. (Format version 2; version 1 had none.)
+    pub inert: Vec<u32>,
+}
+
+/// A checkpoint of format version 1 (before `inert`), still read.
+#[derive(Deserialize)]
+struct CheckpointV1 {
+    config_toml: String,
+    episodes_done: u32,
+    policies: Vec<Vec<u8>>,
+    module_rngs: Vec<Vec<u8>>,
+    world_rng: Vec<u8>,
+    curve: Vec<Row>,
+}
+
+impl From<CheckpointV1> for Checkpoint {
+    fn from(c: CheckpointV1) -> Checkpoint {
+        Checkpoint {
+            config_toml: c.config_toml,
+            episodes_done: c.episodes_done,
+            policies: c.policies,
+            module_rngs: c.module_rngs,
+            world_rng: c.world_rng,
+            curve: c.curve,
+            inert: Vec::new(),
+        }
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -89,7 +117,12 @@ impl Checkpoint {
             detail,
         };
         use shared::framed::FrameError;
-        let body = shared::framed::unframe(bytes, MAGIC, FORMAT_VERSION).map_err(|e| match e {
+        // Version 1 is still read; any other version than ours is refused by `unframe`.
+        let version = match bytes.get(8..10) {
+            Some(v) if bytes.starts_with(MAGIC) && v == 1u16.to_le_bytes() => 1,
+            _ => FORMAT_VERSION,
+        };
+        let body = shared::framed::unframe(bytes, MAGIC, version).map_err(|e| match e {
             FrameError::BadMagic => CheckpointError::BadMagic {
                 path: path.to_string(),
             },
@@ -101,8 +134,13 @@ impl Checkpoint {
             FrameError::Damaged(detail) => damaged(detail),
         })?;
         let cfg = bincode::config::standard().with_limit::<{ 1 << 30 }>();
-        let (c, used): (Checkpoint, usize) = bincode::serde::decode_from_slice(body, cfg)
-            .map_err(|e| damaged(format!("body does not decode: {e}")))?;
+        let decoded = if version == 1 {
+            bincode::serde::decode_from_slice::<CheckpointV1, _>(body, cfg)
+                .map(|(c, used)| (Checkpoint::from(c), used))
+        } else {
+            bincode::serde::decode_from_slice::<Checkpoint, _>(body, cfg)
+        };
+        let (c, used) = decoded.map_err(|e| damaged(format!("body does not decode: {e}")))?;
         if used != body.len() {
             return Err(damaged("trailing bytes in body".into()));
         }
@@ -118,6 +156,12 @@ impl Checkpoint {
         for (i, p) in c.policies.iter().enumerate() {
             shared::policy_file::PolicyFile::from_bytes(p, &format!("{path}: policy {i}"))
                 .map_err(|e| mismatch(e.to_string()))?;
+        }
+        if let Some(&m) = c.inert.iter().find(|&&m| m as usize >= c.module_rngs.len()) {
+            return Err(mismatch(format!(
+                "inert module {m} of {} modules",
+                c.module_rngs.len()
+            )));
         }
         if c.curve.len() != c.episodes_done as usize
             || c.curve
@@ -245,7 +289,57 @@ mod tests {
                     event: String::new(),
                 })
                 .collect(),
+            inert: vec![2],
         }
+    }
+
+    #[test]
+    fn format_version_1_still_reads() {
+        let c = sample();
+        #[derive(Serialize)]
+        struct V1<'a> {
+            config_toml: &'a str,
+            episodes_done: u32,
+            policies: &'a [Vec<u8>],
+            module_rngs: &'a [Vec<u8>],
+            world_rng: &'a [u8],
+            curve: &'a [Row],
+        }
+        let v1 = V1 {
+            config_toml: &c.config_toml,
+            episodes_done: c.episodes_done,
+            policies: &c.policies,
+            module_rngs: &c.module_rngs,
+            world_rng: &c.world_rng,
+            curve: &c.curve,
+        };
+        let body =
+            bincode::serde::encode_to_vec(&v1, bincode::config::standard()).expect("encodes");
+        let bytes = shared::framed::frame(MAGIC, 1, &body);
+        let back = Checkpoint::from_bytes(&bytes, "old").expect("a version 1 checkpoint reads");
+        assert_eq!(
+            back,
+            Checkpoint {
+                inert: Vec::new(),
+                ..c
+            }
+        );
+        // Version 3 is from the future: refused by name.
+        let future = shared::framed::frame(MAGIC, 3, &body);
+        assert!(matches!(
+            Checkpoint::from_bytes(&future, "new"),
+            Err(CheckpointError::Version { found: 3, .. })
+        ));
+    }
+
+    #[test]
+    fn an_inert_module_out_of_range_is_refused() {
+        let mut c = sample();
+        c.inert = vec![7];
+        assert!(matches!(
+            Checkpoint::from_bytes(&c.to_bytes(), "x"),
+            Err(CheckpointError::Mismatch { .. })
+        ));
     }
 
     #[test]

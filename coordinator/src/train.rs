@@ -226,6 +226,7 @@ pub fn engine_checkpoint(
         module_rngs,
         world_rng,
         curve: checkpoint::rows_of(rows, events),
+        inert: Vec::new(),
     }
 }
 

@@ -375,3 +375,68 @@ fn a_stopped_agent_is_found_by_heartbeats() {
     eprintln!("stopped agent found and the run stopped {took:?} after SIGSTOP");
     assert_nothing_left(&run_id);
 }
+
+/// A run with an inert module (its agent crashed, `--on-agent-failure inert`) still
+/// checkpoints; stopped after the crash and resumed, the module stays inert and the
+/// curve equals the uninterrupted run's.
+#[test]
+fn checkpoints_keep_an_inert_module_inert_across_a_resume() {
+    let s = Scratch::new("inert-resume");
+    let args = |out: &str, run_id: &str| -> Vec<String> {
+        [
+            "swarm",
+            "--modules",
+            "4",
+            "--episodes",
+            "40",
+            "--steps",
+            "20",
+            "--seed",
+            "9",
+            "--checkpoint-every",
+            "10",
+            "--on-agent-failure",
+            "inert",
+            "--agent-misbehave",
+            "1=crash-at:15",
+            "--out",
+            out,
+            "--run-id",
+            run_id,
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect()
+    };
+    let whole = s.join("whole").display().to_string();
+    let id1 = unique("inert-whole");
+    let a = args(&whole, &id1);
+    run(
+        "coordinator",
+        &a.iter().map(String::as_str).collect::<Vec<_>>(),
+    )
+    .ok();
+    let want = std::fs::read_to_string(s.join("whole/curve.csv")).expect("curve");
+    assert!(want.contains(",agent-1-died;inert\n"), "{want}");
+    let cut = s.join("cut").display().to_string();
+    let id2 = unique("inert-cut");
+    let mut b = args(&cut, &id2);
+    b.extend(["--stop-after".to_string(), "25".to_string()]);
+    run(
+        "coordinator",
+        &b.iter().map(String::as_str).collect::<Vec<_>>(),
+    )
+    .ok();
+    let ck = coordinator::checkpoint::Checkpoint::load(&s.join("cut/checkpoint.bin"))
+        .expect("a checkpoint while module 1 is inert");
+    assert_eq!((ck.episodes_done, ck.inert.clone()), (25, vec![1]));
+    run(
+        "coordinator",
+        &["swarm", "--resume", &cut, "--run-id", &id2],
+    )
+    .ok();
+    let got = std::fs::read_to_string(s.join("cut/curve.csv")).expect("curve");
+    assert_eq!(got, want, "resumed with module 1 inert = uninterrupted");
+    assert_nothing_left(&id1);
+    assert_nothing_left(&id2);
+}

@@ -596,8 +596,10 @@ impl Driver {
         })
     }
 
-    /// Every learner's and the world's state after `done` episodes (`None` while a module
-    /// is inert: its stream is gone with its process).
+    /// Every learner's and the world's state after `done` episodes. A module that is
+    /// inert keeps the policy and stream of the last checkpoint (it has not learned or
+    /// drawn since it failed), or the stage's initial ones, and is listed as inert.
+    /// `None` if an agent failed while answering (the previous checkpoint stays).
     fn checkpoint(
         &mut self,
         cfg: &RunConfig,
@@ -605,12 +607,21 @@ impl Driver {
         rows: &[EpisodeResult],
         events: &[String],
     ) -> Result<Option<Checkpoint>> {
-        if self.dead.iter().any(|&d| d) {
-            tracing::warn!("a module is inert: no checkpoint after episode {done}");
+        let living: Vec<u32> = self.living().collect();
+        if living.is_empty() {
+            tracing::warn!("every module is inert: no checkpoint after episode {done}");
             return Ok(None);
         }
-        self.to_agents(&CoordinatorToAgent::DumpState { episode: done })?;
-        let states = self.collect("the agents' states", |m| match m {
+        let ask = encode(
+            Direction::CoordinatorToAgent,
+            &CoordinatorToAgent::DumpState { episode: done },
+        );
+        for &i in &living {
+            self.t
+                .send_ctrl(Peer::Agent(i), &ask)
+                .with_context(|| format!("sending to agent {i}"))?;
+        }
+        let mut states = self.collect_from(&living, "the agents' states", |m| match m {
             AgentToCoordinator::State {
                 module,
                 policy,
@@ -619,7 +630,7 @@ impl Driver {
             } => Ok((module, (policy, rng))),
             other => Err(other),
         })?;
-        if states.iter().any(Option::is_none) {
+        if living.iter().any(|&i| states[i as usize].is_none()) {
             tracing::warn!(
                 "an agent failed during the checkpoint after episode {done}: none written"
             );
@@ -627,10 +638,34 @@ impl Driver {
         }
         self.to_world(&CoordinatorToWorld::DumpRng)?;
         let world_rng = self.world_rng("its generator state")?;
+        let beta = cfg.beta.at(done.saturating_sub(1), cfg.episodes);
+        let last = self.last_checkpoint.as_ref();
         let mut policies = Vec::new();
         let mut module_rngs = Vec::new();
-        for (i, (policy, rng)) in states.into_iter().flatten().enumerate() {
-            if i == 0 || cfg.learning == Learning::Independent {
+        let mut inert = Vec::new();
+        for i in 0..self.n {
+            let (policy, rng) = match states[i as usize].take() {
+                Some(s) => s,
+                None => {
+                    inert.push(i);
+                    let policy = match last.and_then(|c| c.policies.get(i as usize)) {
+                        Some(p) if cfg.learning == Learning::Independent => p.clone(),
+                        _ => agent::init::initial_policy(cfg)?
+                            .to_file(beta, "initial")
+                            .to_bytes(),
+                    };
+                    let rng = match last.and_then(|c| c.module_rngs.get(i as usize)) {
+                        Some(r) => r.clone(),
+                        None => shared::rng::save_state(&shared::rng::stream(
+                            self.stage_seed,
+                            shared::rng::Stream::Module(i),
+                        )),
+                    };
+                    (policy, rng)
+                }
+            };
+            if cfg.learning == Learning::Independent || (policies.is_empty() && !inert.contains(&i))
+            {
                 policies.push(policy);
             }
             module_rngs.push(rng);
@@ -642,6 +677,7 @@ impl Driver {
             module_rngs,
             world_rng,
             curve: checkpoint::rows_of(rows, events),
+            inert,
         };
         Ok(Some(ck))
     }
@@ -664,6 +700,13 @@ impl Driver {
     /// Puts a checkpoint's state into the freshly started processes.
     fn restore(&mut self, cfg: &RunConfig, ck: &Checkpoint) -> Result<()> {
         for i in 0..self.n {
+            if self.dead[i as usize] {
+                self.to_world(&CoordinatorToWorld::SetInert {
+                    module: i,
+                    inert: true,
+                })?;
+                continue;
+            }
             let policy = match cfg.learning {
                 Learning::Pooled => ck.policies.first(),
                 Learning::Independent => ck.policies.get(i as usize),
@@ -677,7 +720,7 @@ impl Driver {
             AgentToCoordinator::Restored { module } => Ok((module, ())),
             other => Err(other),
         })?;
-        if got.iter().any(Option::is_none) {
+        if self.living().any(|i| got[i as usize].is_none()) {
             bail!("an agent failed while restoring the checkpoint");
         }
         self.to_world(&CoordinatorToWorld::RestoreRng {
@@ -704,7 +747,9 @@ impl Driver {
                 continue;
             }
             if self.restarts[i as usize] >= self.restart_budget {
-                if !self.events.iter().any(|e| e.contains("budget")) {
+                // Marked in the episode it died in, not in every one after.
+                let died = format!("agent-{i}-died");
+                if self.events.contains(&died) {
                     self.events.push(format!("agent-{i}-budget-spent:inert"));
                 }
                 continue;
@@ -1178,7 +1223,17 @@ fn drive(
         }
         d.n = plan.size(p.stage);
     }
-    let first: Vec<u32> = (0..d.n).collect();
+    // Modules inert at the checkpoint stay so (no agent, no restart), unless a new
+    // IGAPS stage begins (every module of a stage gets an agent).
+    if let Some(ck) = resumed.as_ref().filter(|_| !boundary) {
+        for &i in &ck.inert {
+            if i < d.n {
+                d.dead[i as usize] = true;
+                d.restarts[i as usize] = d.restart_budget;
+            }
+        }
+    }
+    let first: Vec<u32> = d.living().collect();
     for &i in &first {
         d.spawn_agent(i, "")?;
     }
