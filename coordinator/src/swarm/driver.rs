@@ -407,10 +407,18 @@ impl Driver {
                 Up::World(WorldToCoordinator::AgentSilent { module, episode }) => {
                     self.silent(module, episode)?
                 }
-                Up::World(m) => {
-                    bail!("unexpected message from the world-server during start-up: {m:?}")
+                Up::World(WorldToCoordinator::Problem { message }) => {
+                    bail!("world-server: {message}")
                 }
-                Up::Agent(m) => bail!("unexpected message from an agent during start-up: {m:?}"),
+                Up::Agent(AgentToCoordinator::Problem { module, message }) => {
+                    bail!("agent {module}: {message}")
+                }
+                // A late answer of an agent killed for silence, or a hello from a
+                // process that was not started for that module: not fatal.
+                other => tracing::warn!(
+                    what = describe(&other),
+                    "unexpected message while processes register; ignored"
+                ),
             }
         }
         Ok(())
