@@ -440,3 +440,68 @@ fn checkpoints_keep_an_inert_module_inert_across_a_resume() {
     assert_nothing_left(&id1);
     assert_nothing_left(&id2);
 }
+
+/// Independent learners, `restart`: agent 1 crashes at episode 15; a new process takes
+/// module 1 over from the last checkpoint (episode 10: its own table and stream). The
+/// run completes, the episode is marked, the whole run repeats exactly (the crash and the
+/// checkpoint are at fixed episodes), and it differs from a run without a checkpoint
+/// before the crash (whose new agent starts from the initial table).
+#[test]
+fn an_independent_learner_is_restarted_from_its_checkpoint_reproducibly() {
+    let s = Scratch::new("indep-restart");
+    let go = |name: &str, every: &str| -> String {
+        let out = s.join(name).display().to_string();
+        let run_id = unique(name);
+        run(
+            "coordinator",
+            &[
+                "swarm",
+                "--learning",
+                "independent",
+                "--modules",
+                "4",
+                "--episodes",
+                "40",
+                "--steps",
+                "20",
+                "--seed",
+                "6",
+                "--checkpoint-every",
+                every,
+                "--on-agent-failure",
+                "restart",
+                "--agent-misbehave",
+                "1=crash-at:15",
+                "--out",
+                &out,
+                "--run-id",
+                &run_id,
+            ],
+        )
+        .ok();
+        assert_nothing_left(&run_id);
+        std::fs::read_to_string(s.join(name).join("curve.csv")).expect("curve")
+    };
+    let a = go("a", "10");
+    let marked: Vec<&str> = a.lines().filter(|l| !l.ends_with(',')).collect();
+    assert_eq!(marked.len(), 2, "{a}"); // the header and episode 15
+    assert!(
+        marked[1].starts_with("15,") && marked[1].ends_with(",agent-1-died;agent-1-restarted"),
+        "{a}"
+    );
+    assert_eq!(a.lines().count(), 41);
+    assert_eq!(go("b", "10"), a, "the run with a restart repeats exactly");
+    // Without a checkpoint before the crash the new agent starts from the initial table:
+    // the same first 16 episodes, then another curve.
+    let c = go("c", "0");
+    let head = |t: &str| t.lines().take(17).collect::<Vec<_>>().join("\n");
+    assert_eq!(head(&c), head(&a));
+    assert_ne!(
+        c, a,
+        "restarting from the checkpoint is not restarting from scratch"
+    );
+    // Module 1 went on learning after its restart.
+    let p = shared::policy_file::PolicyFile::load(&s.join("a/policies/module-1.bin"))
+        .expect("module 1's policy");
+    assert!(p.params.iter().any(|&v| v != 0.0));
+}
