@@ -41,7 +41,11 @@ pub struct AgentArgs {
     /// Fault injection for tests: `crash-at:K` (abort at episode K's first turn),
     /// `hang-at:K` (stop answering at episode K), `garbage` (send undecodable control
     /// messages and out-of-range frames besides the real ones), `claim-id:J` (send
-    /// actions in module J's name too), `old-protocol` (say hello in protocol version 1).
+    /// actions in module J's name too, before its own), `claim-id-late:J` (the same, right
+    /// after its own action of the step: the forged frame waits in the world's queue for
+    /// module J's turn of the same round), `flood:K` (after each own action, K bogus
+    /// frames: stale steps, other modules' ids, duplicates of its own action),
+    /// `old-protocol` (say hello in protocol version 1).
     #[arg(long, hide = true)]
     pub misbehave: Option<String>,
 }
@@ -182,6 +186,9 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                         action: a as u8,
                     };
                     t.send_hot(Peer::World, &reply.encode())?;
+                    if let Some(m) = &args.misbehave {
+                        misbehave_after(m, &mut t, me, args.agents, e, step, a as u8)?;
+                    }
                 }
                 Ok(WorldToAgent::Start {
                     module,
@@ -189,6 +196,9 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                     steps,
                     beta,
                 }) if module == me => {
+                    if let Some(m) = &args.misbehave {
+                        misbehave(m, &mut t, me, e, 0)?;
+                    }
                     learner.begin_episode(beta);
                     episode = Some(e);
                     moved = run_async_episode(
@@ -365,6 +375,53 @@ fn misbehave(how: &str, t: &mut IpcTransport, me: u32, e: u32, step: u32) -> Res
             }
             .encode();
             t.send_hot(Peer::World, &f)?;
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
+/// Test-only fault injection (`--misbehave`) right after this agent's own action
+/// `action` for (`e`, `step`).
+fn misbehave_after(
+    how: &str,
+    t: &mut IpcTransport,
+    me: u32,
+    agents: u32,
+    e: u32,
+    step: u32,
+    action: u8,
+) -> Result<()> {
+    let (what, arg) = how.split_once(':').unwrap_or((how, ""));
+    let k: u32 = arg.parse().unwrap_or(0);
+    let act = |module, step, action| {
+        AgentToWorld::Act {
+            module,
+            episode: e,
+            step,
+            action,
+        }
+        .encode()
+    };
+    match what {
+        "claim-id-late" if k != me && k < agents => {
+            t.send_hot(Peer::World, &act(k, step, 2))?;
+        }
+        "flood" => {
+            for i in 0..k {
+                let f = match i % 3 {
+                    // a stale step of its own
+                    0 => act(me, step.wrapping_sub(1 + i % 7), action),
+                    // the current step in another module's name
+                    1 if agents > 1 => act((me + 1 + i % (agents - 1)) % agents, step, 2),
+                    // a duplicate of its own action
+                    _ => act(me, step, action),
+                };
+                // A send refused after the transport's send timeout (the world's inbox
+                // stayed full) ends this agent with that error: the coordinator then
+                // takes it for failed (restart / inert / abort).
+                t.send_hot(Peer::World, &f)?;
+            }
         }
         _ => {}
     }

@@ -286,34 +286,49 @@ fn misbehaving(
     policy: &str,
     episodes: &str,
 ) -> (integration_tests::Run, Scratch) {
+    misbehaving_with(tag, spec, policy, episodes, &[])
+}
+
+/// As [`misbehaving`], with more arguments for `coordinator swarm`.
+fn misbehaving_with(
+    tag: &str,
+    spec: &str,
+    policy: &str,
+    episodes: &str,
+    extra: &[&str],
+) -> (integration_tests::Run, Scratch) {
     let s = Scratch::new(tag);
     let run_id = unique(tag);
     let o = s.join("out").display().to_string();
     let r = run(
         "coordinator",
         &[
-            "swarm",
-            "--modules",
-            "4",
-            "--episodes",
-            episodes,
-            "--steps",
-            "20",
-            "--seed",
-            "9",
-            "--checkpoint-every",
-            "10",
-            "--out",
-            &o,
-            "--run-id",
-            &run_id,
-            "--on-agent-failure",
-            policy,
-            "--agent-timeout-ms",
-            "1000",
-            "--agent-misbehave",
-            spec,
-        ],
+            &[
+                "swarm",
+                "--modules",
+                "4",
+                "--episodes",
+                episodes,
+                "--steps",
+                "20",
+                "--seed",
+                "9",
+                "--checkpoint-every",
+                "10",
+                "--out",
+                &o,
+                "--run-id",
+                &run_id,
+                "--on-agent-failure",
+                policy,
+                "--agent-timeout-ms",
+                "1000",
+                "--agent-misbehave",
+                spec,
+            ][..],
+            extra,
+        ]
+        .concat(),
     );
     assert_nothing_left(&run_id);
     (r, s)
@@ -364,7 +379,12 @@ fn garbage_and_impostor_frames_are_refused_and_the_curve_is_unchanged() {
     )
     .ok();
     let want = curve(&s.join("engine"));
-    for spec in ["0=garbage", "3=claim-id:1"] {
+    // `claim-id-late`: agent 0 sends an action in module 3's name right after its own
+    // action of the step; in the rounds where module 3's turn comes after module 0's, the
+    // forged frame is already queued when the world waits for module 3. Only the sender
+    // the transport reports tells it from module 3's own (this run's curve differed from
+    // the engine's when the world did not look at the sender).
+    for spec in ["0=garbage", "3=claim-id:1", "0=claim-id-late:3"] {
         let (r, sc) = misbehaving("rel-garbage", spec, "abort", "20");
         r.ok();
         assert_eq!(
@@ -545,4 +565,61 @@ fn an_independent_swarm_resumed_after_sigkill_equals_the_engine() {
         assert_eq!(load(&engine), load(&cut), "{p}");
     }
     assert_nothing_left(&run_id);
+}
+
+/// The asynchronous swarm with agent 1 crashing at the start of episode 12.
+fn async_fault(tag: &str, spec: &str, policy: &str) -> (integration_tests::Run, Scratch) {
+    misbehaving_with(tag, spec, policy, "30", &["--execution", "async"])
+}
+
+fn marked(curve: &str) -> Vec<&str> {
+    curve
+        .lines()
+        .skip(1)
+        .filter(|l| !l.ends_with(','))
+        .collect()
+}
+
+#[test]
+fn asynchronous_run_with_a_crashing_agent_and_inert_goes_on() {
+    let t0 = Instant::now();
+    let (r, s) = async_fault("rel-async-inert", "1=crash-at:12", "inert");
+    let r = r.ok();
+    eprintln!("async crash, inert: run took {:?}", t0.elapsed());
+    let c = curve(&s.join("out"));
+    assert_eq!(c.lines().count(), 31, "{c}\n{}", r.stderr());
+    let m = marked(&c);
+    assert_eq!(m.len(), 1, "{m:?}\n{}", r.stderr());
+    assert!(m[0].starts_with("12,"), "{m:?}");
+    assert!(m[0].ends_with("agent-1-died;inert"), "{m:?}");
+}
+
+#[test]
+fn asynchronous_run_with_a_crashing_agent_restarts_it() {
+    let t0 = Instant::now();
+    let (r, s) = async_fault("rel-async-restart", "1=crash-at:12", "restart");
+    let r = r.ok();
+    eprintln!("async crash, restart: run took {:?}", t0.elapsed());
+    let c = curve(&s.join("out"));
+    assert_eq!(c.lines().count(), 31, "{c}\n{}", r.stderr());
+    let m = marked(&c);
+    assert_eq!(m.len(), 1, "{m:?}\n{}", r.stderr());
+    assert!(m[0].starts_with("12,"), "{m:?}");
+    assert!(m[0].ends_with("agent-1-died;agent-1-restarted"), "{m:?}");
+}
+
+#[test]
+fn asynchronous_run_with_a_hung_agent_reports_it_silent() {
+    let t0 = Instant::now();
+    let (r, s) = async_fault("rel-async-hang", "2=hang-at:5", "inert");
+    let r = r.ok();
+    eprintln!("async hang, inert: run took {:?}", t0.elapsed());
+    let c = curve(&s.join("out"));
+    assert_eq!(c.lines().count(), 31, "{c}\n{}", r.stderr());
+    let m = marked(&c);
+    assert_eq!(m.len(), 1, "{m:?}\n{}", r.stderr());
+    assert!(m[0].starts_with("5,"), "{m:?}");
+    assert!(m[0].ends_with("agent-2-died;inert"), "{m:?}");
+    let world = std::fs::read_to_string(s.join("out/logs/world.log")).unwrap_or_default();
+    assert!(world.contains("silent past the turn timeout"), "{world}");
 }

@@ -11,10 +11,28 @@ use shared::messages::world_to_agent::WorldToAgent;
 use shared::messages::world_to_coordinator::WorldToCoordinator;
 use shared::messages::{decode, encode, Direction};
 use shared::rng::{self, Pcg64Mcg, Stream};
-use shared::transport::{Incoming, IpcOptions, IpcTransport, Peer, StateBroadcast, Transport};
+use shared::transport::{
+    HotFrame, Incoming, IpcOptions, IpcTransport, Peer, StateBroadcast, Transport,
+};
 use shared::Action;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
+
+/// Counts a refused request and logs it: at `warn` for the first
+/// [`LOUD_REFUSALS`] of an episode, at `debug` after that (a flood must not turn into a
+/// flood of log lines); each episode with refusals ends with a `warn` summary.
+macro_rules! refuse {
+    ($w:expr, $($arg:tt)+) => {{
+        if $w.count_refusal() {
+            tracing::warn!($($arg)+)
+        } else {
+            tracing::debug!($($arg)+)
+        }
+    }};
+}
+
+/// Refusals per episode logged one by one at `warn`.
+const LOUD_REFUSALS: u64 = 20;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct ServeArgs {
@@ -49,8 +67,10 @@ struct World {
     t: IpcTransport,
     order: Vec<u32>,
     turn_timeout: Duration,
-    /// Requests the world refused (wrong id, wrong turn, bad action).
+    /// Requests the world refused (wrong id, wrong sender, wrong turn, bad action).
     refused: u64,
+    /// Refusals since the current episode (or the gap before it) began.
+    refused_now: u64,
     /// Modules whose agent failed: passive blocks that get no turns.
     inert: Vec<bool>,
 }
@@ -88,6 +108,7 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
         order: (0..n).collect(),
         turn_timeout: Duration::from_millis(args.turn_timeout_ms),
         refused: 0,
+        refused_now: 0,
         inert: vec![false; n as usize],
         cfg,
     };
@@ -124,29 +145,57 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
                                 "episode {episode} asks for {modules} modules, this world has {n}"
                             );
                         }
+                        w.summarize_refusals(episode.wrapping_sub(1));
                         let done = match w.cfg.execution {
                             shared::config::Execution::Sync => w.run_sync(episode, beta)?,
                             shared::config::Execution::Async => w.run_async(episode, beta)?,
                         };
+                        w.summarize_refusals(episode);
                         w.t.send_ctrl(
                             Peer::Coordinator,
                             &encode(Direction::WorldToCoordinator, &done),
                         )?;
                     }
-                    Ok(CoordinatorToWorld::Shutdown) => return Ok(()),
+                    Ok(CoordinatorToWorld::Shutdown) => {
+                        w.summarize_refusals(u32::MAX);
+                        if w.refused > 0 {
+                            tracing::warn!(refused = w.refused, "requests refused over the run");
+                        }
+                        return Ok(());
+                    }
                     Ok(other) => w.control(other)?,
                     Err(e) => bail!("bad control message from the coordinator: {e}"),
                 }
             }
             Incoming::Hot(f) => {
-                w.refused += 1;
-                tracing::warn!(?f, "request outside an episode; refused");
+                refuse!(w, ?f, "request outside an episode; refused");
             }
         }
     }
 }
 
 impl World {
+    /// Counts one refusal; whether it is among the first of the episode (logged loudly).
+    fn count_refusal(&mut self) -> bool {
+        self.refused += 1;
+        self.refused_now += 1;
+        self.refused_now <= LOUD_REFUSALS
+    }
+
+    /// Logs how many requests episode `episode` refused (if any) and starts counting
+    /// afresh.
+    fn summarize_refusals(&mut self, episode: u32) {
+        if self.refused_now > 0 {
+            tracing::warn!(
+                episode,
+                refused = self.refused_now,
+                total = self.refused,
+                "requests refused in this episode"
+            );
+        }
+        self.refused_now = 0;
+    }
+
     /// The invariant every episode must keep: one face-connected robot, no module lost.
     fn check_whole(&self, episode: u32) -> Result<()> {
         if self.lattice.module_count() != self.initial.module_count()
@@ -236,7 +285,14 @@ impl World {
     /// One asynchronous episode: every agent acts on its own clock; each request is
     /// applied atomically, in arrival order, against the lattice as it is now, and answered
     /// exactly once. Ends when every module has taken T actions (or at the optional
-    /// wall-clock limit, after which requests are answered as failed moves).
+    /// wall-clock limit, after which requests are answered as failed moves) or is inert.
+    ///
+    /// Inert modules get no `Start` and count as done. A module made inert mid-episode
+    /// (`SetInert` from the coordinator: its agent died) keeps its cell and counts as done;
+    /// its remaining actions are not taken. A module that sends nothing for the turn
+    /// timeout while it still owes actions is reported (`AgentSilent`) and made inert, as
+    /// in the synchronous episode, if the coordinator is there to hear it; else the
+    /// episode fails.
     fn run_async(&mut self, episode: u32, beta: f64) -> Result<WorldToCoordinator> {
         self.lattice.clone_from(&self.initial);
         let start = self.lattice.sum_x();
@@ -245,7 +301,17 @@ impl World {
         let model = self.cfg.observation;
         let limit = self.cfg.async_clocks().episode_time_limit_ms;
         let began = Instant::now();
+        let mut taken = vec![0u32; n as usize];
+        let mut next_seq = vec![0u32; n as usize];
+        // Done: took its T actions, or inert.
+        let mut finished: Vec<bool> = self.inert.clone();
+        if steps == 0 {
+            finished.iter_mut().for_each(|f| *f = true);
+        }
         for id in 0..n {
+            if finished[id as usize] {
+                continue;
+            }
             self.t.send_hot(
                 Peer::Agent(id),
                 &WorldToAgent::Start {
@@ -257,44 +323,69 @@ impl World {
                 .encode(),
             )?;
         }
-        let mut taken = vec![0u32; n as usize];
-        let mut next_seq = vec![0u32; n as usize];
-        let mut done = 0u32;
         let (mut moves, mut failed, mut requests) = (0u64, 0u64, 0u64);
-        let mut last_progress = Instant::now();
+        // When each module last made a valid request (or the episode began).
+        let mut last_seen = vec![Instant::now(); n as usize];
+        let mut last_sweep = Instant::now();
         let mut published = 0u64;
-        while done < n {
-            let Some(msg) = self.t.recv(Duration::from_millis(200))? else {
-                if last_progress.elapsed() > self.turn_timeout {
-                    let silent: Vec<u32> = (0..n).filter(|&i| taken[i as usize] < steps).collect();
-                    bail!("asynchronous episode {episode}: no request for {:?}; modules still owing actions: {silent:?}", self.turn_timeout);
+        while finished.iter().any(|f| !f) {
+            let msg = self.t.recv(Duration::from_millis(200))?;
+            if msg.is_none() || last_sweep.elapsed() > Duration::from_millis(100) {
+                last_sweep = Instant::now();
+                self.sweep_silent(episode, &last_seen, &mut finished, &taken)?;
+            }
+            let Some(msg) = msg else {
+                continue;
+            };
+            let f = match msg {
+                Incoming::Hot(f) => f,
+                Incoming::Ctrl(bytes) => {
+                    match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
+                        Ok(CoordinatorToWorld::Shutdown) => {
+                            bail!("shut down by the coordinator mid-episode")
+                        }
+                        Ok(CoordinatorToWorld::SetInert { module, inert })
+                            if (module as usize) < self.inert.len() =>
+                        {
+                            self.inert[module as usize] = inert;
+                            if inert && !finished[module as usize] {
+                                tracing::warn!(
+                                    module,
+                                    episode,
+                                    taken = taken[module as usize],
+                                    "module made inert mid-episode; its remaining actions are not taken"
+                                );
+                                finished[module as usize] = true;
+                            }
+                        }
+                        Ok(other) => tracing::warn!(?other, "control message mid-episode ignored"),
+                        Err(e) => bail!("bad control message from the coordinator: {e}"),
+                    }
+                    continue;
                 }
-                continue;
             };
-            let Incoming::Hot(f) = msg else {
-                tracing::warn!("control message mid-episode ignored");
+            if !self.sent_by_its_module(&f) {
                 continue;
-            };
+            }
             let req = match AgentToWorld::decode(&f, self.cfg.actions.count()) {
                 Ok(r) => r,
                 Err(e) => {
-                    self.refused += 1;
-                    tracing::warn!(error = %e, "bad request refused");
+                    refuse!(self, error = %e, "bad request refused");
                     continue;
                 }
             };
             let id = req.module();
             if id >= n {
-                self.refused += 1;
-                tracing::warn!(id, "request for an unknown module refused");
+                refuse!(self, id, "request for an unknown module refused");
                 continue;
             }
-            last_progress = Instant::now();
+            let owing = !finished[id as usize] && taken[id as usize] < steps;
             let timed_out = limit > 0 && began.elapsed() > Duration::from_millis(limit);
             match req {
                 AgentToWorld::Observe {
                     episode: e, seq, ..
-                } if e == episode && seq == next_seq[id as usize] && taken[id as usize] < steps => {
+                } if e == episode && seq == next_seq[id as usize] && owing => {
+                    last_seen[id as usize] = Instant::now();
                     let observation = self.lattice.observe(id, model);
                     let reply = WorldToAgent::Observation {
                         module: id,
@@ -310,7 +401,8 @@ impl World {
                     seq,
                     action,
                     ..
-                } if e == episode && seq == next_seq[id as usize] && taken[id as usize] < steps => {
+                } if e == episode && seq == next_seq[id as usize] && owing => {
+                    last_seen[id as usize] = Instant::now();
                     requests += 1;
                     let action = self.cfg.actions.lattice_action(action as usize);
                     let moved = !timed_out && self.lattice.try_move(id, action);
@@ -322,7 +414,7 @@ impl World {
                     taken[id as usize] += 1;
                     next_seq[id as usize] += 1;
                     if taken[id as usize] == steps {
-                        done += 1;
+                        finished[id as usize] = true;
                     }
                     self.t.send_hot(
                         Peer::Agent(id),
@@ -340,8 +432,11 @@ impl World {
                     }
                 }
                 other => {
-                    self.refused += 1;
-                    tracing::warn!(?other, "out-of-order or duplicate request refused");
+                    refuse!(
+                        self,
+                        ?other,
+                        "out-of-order, duplicate or inert module's request refused"
+                    );
                 }
             }
         }
@@ -355,6 +450,53 @@ impl World {
             failed,
             requests,
         })
+    }
+
+    /// Asynchronous episodes: every module that still owes actions and made no request
+    /// for the turn timeout is reported to the coordinator and made inert (it counts as
+    /// done); without a coordinator to tell, the episode fails.
+    fn sweep_silent(
+        &mut self,
+        episode: u32,
+        last_seen: &[Instant],
+        finished: &mut [bool],
+        taken: &[u32],
+    ) -> Result<()> {
+        let silent: Vec<u32> = (0..finished.len() as u32)
+            .filter(|&i| {
+                !finished[i as usize] && last_seen[i as usize].elapsed() > self.turn_timeout
+            })
+            .collect();
+        if silent.is_empty() {
+            return Ok(());
+        }
+        if !self.t.peer_alive(Peer::Coordinator)? {
+            bail!(
+                "asynchronous episode {episode}: no request from {silent:?} for {:?} and the coordinator is gone",
+                self.turn_timeout
+            );
+        }
+        for id in silent {
+            let alive = self.t.peer_alive(Peer::Agent(id))?;
+            tracing::warn!(
+                id,
+                episode,
+                taken = taken[id as usize],
+                alive,
+                "agent silent past the turn timeout; inert"
+            );
+            let msg = WorldToCoordinator::AgentSilent {
+                module: id,
+                episode,
+            };
+            self.t.send_ctrl(
+                Peer::Coordinator,
+                &encode(Direction::WorldToCoordinator, &msg),
+            )?;
+            self.inert[id as usize] = true;
+            finished[id as usize] = true;
+        }
+        Ok(())
     }
 
     /// Control messages between episodes beyond start and stop: checkpoints of the
@@ -371,8 +513,7 @@ impl World {
                 match self.inert.get_mut(module as usize) {
                     Some(slot) => *slot = inert,
                     None => {
-                        self.refused += 1;
-                        tracing::warn!(module, "inert flag for an unknown module refused");
+                        refuse!(self, module, "inert flag for an unknown module refused");
                     }
                 }
                 Ok(())
@@ -393,6 +534,27 @@ impl World {
             &encode(Direction::WorldToCoordinator, &msg),
         )?;
         Ok(())
+    }
+
+    /// Whether hot frame `f` (just received) was sent by the agent of the module it names.
+    /// The transport reports the sender (the peer the sending endpoint was opened as,
+    /// see [`Transport::last_sender`]); a frame in another module's name is refused and
+    /// counted, whatever else it says.
+    fn sent_by_its_module(&mut self, f: &HotFrame) -> bool {
+        let sender = self.t.last_sender();
+        if sender == Some(Peer::Agent(f.module)) {
+            return true;
+        }
+        refuse!(
+            self,
+            sender = %sender.map_or_else(|| "unknown".to_string(), |p| p.to_string()),
+            module = f.module,
+            kind = f.kind,
+            episode = f.episode,
+            step = f.step,
+            "frame in another module's name refused (its sender is not that module's agent)"
+        );
+        false
     }
 
     /// Module `id`'s action, or `None` if it became inert while the world waited (its
@@ -448,6 +610,7 @@ impl World {
                 continue;
             };
             match msg {
+                Incoming::Hot(f) if !self.sent_by_its_module(&f) => {}
                 Incoming::Hot(f) => match AgentToWorld::decode(&f, self.cfg.actions.count()) {
                     Ok(AgentToWorld::Act {
                         module,
@@ -458,8 +621,8 @@ impl World {
                         return Ok(action);
                     }
                     other => {
-                        self.refused += 1;
-                        tracing::warn!(
+                        refuse!(
+                            self,
                             ?other,
                             expected = id,
                             "request refused: not this module's turn"

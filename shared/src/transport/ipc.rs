@@ -622,7 +622,10 @@ pub struct IpcTransport<S: Service = ipc::Service> {
     send_timeout: Duration,
     linger: Duration,
     closed: bool,
-    queue: VecDeque<Incoming>,
+    /// Delivered messages with the peer their header names as sender.
+    queue: VecDeque<(Peer, Incoming)>,
+    /// Sender of the message the last `recv` / `try_recv` returned.
+    last_sender: Option<Peer>,
     reorder: Reorder,
     listener: Listener<S>,
     hot_sub: Subscriber<S, HotFrame, MsgHeader>,
@@ -794,6 +797,7 @@ impl<S: Service> IpcTransport<S> {
             linger: options.linger,
             closed: false,
             queue: VecDeque::new(),
+            last_sender: None,
             reorder: Reorder::default(),
             listener,
             hot_sub,
@@ -1060,7 +1064,7 @@ impl<S: Service> IpcTransport<S> {
                 .expected
                 .insert(h.sender, h.seq.wrapping_add(1));
             match h.flags {
-                0 => self.queue.push_back(m),
+                0 => self.queue.push_back((code_peer(h.sender), m)),
                 FLAG_PROBE => probes.push(h.sender),
                 FLAG_PROBE_ACK => acks.push(h.sender),
                 f => tracing::warn!(
@@ -1164,7 +1168,7 @@ impl<S: Service> IpcTransport<S> {
     /// `try_recv`, consuming the pending wake-up events first or not (when a wait
     /// has just consumed them).
     fn try_recv_inner(&mut self, consume: bool) -> Result<Option<Incoming>, TransportError> {
-        if let Some(m) = self.queue.pop_front() {
+        if let Some(m) = self.pop_queued() {
             return Ok(Some(m));
         }
         if let Some(st) = &self.state {
@@ -1178,7 +1182,14 @@ impl<S: Service> IpcTransport<S> {
             self.consume_wakeups()?;
         }
         self.drain()?;
-        Ok(self.queue.pop_front())
+        Ok(self.pop_queued())
+    }
+
+    /// The next queued message; records its sender for [`Transport::last_sender`].
+    fn pop_queued(&mut self) -> Option<Incoming> {
+        let (from, m) = self.queue.pop_front()?;
+        self.last_sender = Some(from);
+        Some(m)
     }
 
     /// Consumes pending wake-up events without blocking.
@@ -1226,10 +1237,12 @@ impl<S: Service> Transport for IpcTransport<S> {
     }
 
     fn try_recv(&mut self) -> Result<Option<Incoming>, TransportError> {
+        self.last_sender = None;
         self.try_recv_inner(true)
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError> {
+        self.last_sender = None;
         let deadline = deadline_after(timeout);
         // The subscribers first, without asking the event socket: in a
         // request/response pattern the answer is usually not there yet, and the
@@ -1242,7 +1255,7 @@ impl<S: Service> Transport for IpcTransport<S> {
         // (iceoryx2's unix-socket listener costs ~7 system calls per wait and
         // 1-2 per non-blocking look: this order does each at most once.)
         // Messages queued by an earlier drain had their events consumed then.
-        if let Some(m) = self.queue.pop_front() {
+        if let Some(m) = self.pop_queued() {
             return Ok(Some(m));
         }
         let mut waited = false;
@@ -1275,6 +1288,10 @@ impl<S: Service> Transport for IpcTransport<S> {
                 self.check_termination()?;
             }
         }
+    }
+
+    fn last_sender(&self) -> Option<Peer> {
+        self.last_sender
     }
 
     /// Polls the peer's services' dynamic configs (subscribers and listener
@@ -1806,6 +1823,55 @@ mod tests {
         }
         assert_eq!(from_agent, expected);
         assert_eq!(from_coord, 12);
+    }
+
+    #[test]
+    fn ipc_reports_the_sender_of_each_message() {
+        let l = layout("ipc-sender", 3, 256);
+        let _cleanup_l = Cleanup(l.clone());
+        let mut world = open(&l, Peer::World);
+        let mut coord = open(&l, Peer::Coordinator);
+        let mut a0 = open(&l, Peer::Agent(0));
+        let mut a2 = open(&l, Peer::Agent(2));
+        assert_eq!(world.last_sender(), None);
+        // Agent 2 sends a frame in agent 0's name: the sender is still agent 2.
+        let forged = HotFrame {
+            module: 0,
+            ..frame(1)
+        };
+        a2.send_hot(Peer::World, &forged).unwrap();
+        a0.send_hot(Peer::World, &frame(2)).unwrap();
+        coord.send_ctrl(Peer::World, b"c").unwrap();
+        a2.send_ctrl(Peer::World, b"x").unwrap();
+        let mut got = Vec::new();
+        while let Some(m) = world.recv(Duration::from_millis(200)).unwrap() {
+            got.push((world.last_sender().expect("a sender"), m));
+        }
+        assert_eq!(world.last_sender(), None, "the last recv returned nothing");
+        let of = |p: Peer| -> Vec<Incoming> {
+            got.iter()
+                .filter(|(s, _)| *s == p)
+                .map(|(_, m)| m.clone())
+                .collect()
+        };
+        assert_eq!(
+            of(Peer::Agent(2)),
+            vec![Incoming::Hot(forged), Incoming::Ctrl(b"x".to_vec())]
+        );
+        assert_eq!(of(Peer::Agent(0)), vec![Incoming::Hot(frame(2))]);
+        assert_eq!(of(Peer::Coordinator), vec![Incoming::Ctrl(b"c".to_vec())]);
+        // try_recv reports it too.
+        world.send_hot(Peer::Agent(0), &frame(3)).unwrap();
+        let m = loop {
+            if let Some(m) = a0.try_recv().unwrap() {
+                break m;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        };
+        assert_eq!(m, Incoming::Hot(frame(3)));
+        assert_eq!(a0.last_sender(), Some(Peer::World));
+        assert_eq!(a0.try_recv().unwrap(), None);
+        assert_eq!(a0.last_sender(), None);
     }
 
     #[test]

@@ -26,7 +26,8 @@ pub const DEFAULT_SEND_TIMEOUT: Duration = Duration::from_secs(1);
 struct MailboxState {
     hot: usize,
     ctrl: usize,
-    queue: VecDeque<Incoming>,
+    /// Messages with their sender.
+    queue: VecDeque<(Peer, Incoming)>,
     open: bool,
 }
 
@@ -143,6 +144,7 @@ impl MemoryHub {
             hub: self.clone(),
             me,
             delivered: HashSet::new(),
+            last_sender: None,
         })
     }
 
@@ -165,6 +167,8 @@ pub struct MemoryTransport {
     hub: MemoryHub,
     me: Peer,
     delivered: HashSet<Peer>,
+    /// Sender of the message the last `recv` / `try_recv` returned.
+    last_sender: Option<Peer>,
 }
 
 impl MemoryTransport {
@@ -214,20 +218,20 @@ impl MemoryTransport {
         } else {
             st.ctrl += 1;
         }
-        st.queue.push_back(msg);
+        st.queue.push_back((self.me, msg));
         drop(st);
         mb.arrived.notify_one();
         self.delivered.insert(to);
         Ok(())
     }
 
-    fn pop(st: &mut MailboxState) -> Option<Incoming> {
-        let m = st.queue.pop_front()?;
+    fn pop(st: &mut MailboxState) -> Option<(Peer, Incoming)> {
+        let (from, m) = st.queue.pop_front()?;
         match m {
             Incoming::Hot(_) => st.hot -= 1,
             Incoming::Ctrl(_) => st.ctrl -= 1,
         }
-        Some(m)
+        Some((from, m))
     }
 }
 
@@ -252,24 +256,35 @@ impl Transport for MemoryTransport {
     }
 
     fn try_recv(&mut self) -> Result<Option<Incoming>, TransportError> {
+        self.last_sender = None;
         let mb = self.mailbox(self.me)?;
         let mut st = lock(&mb.state);
         let m = Self::pop(&mut st);
         drop(st);
-        if m.is_some() {
-            mb.taken.notify_all();
-        }
-        Ok(m)
+        let Some((from, m)) = m else {
+            return Ok(None);
+        };
+        mb.taken.notify_all();
+        self.last_sender = Some(from);
+        Ok(Some(m))
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError> {
-        let mb = self.mailbox(self.me)?;
+        self.last_sender = None;
+        let me = self.me;
+        let mb = self
+            .hub
+            .inner
+            .mailboxes
+            .get(&me)
+            .ok_or(TransportError::UnknownPeer { peer: me })?;
         let deadline = deadline_after(timeout);
         let mut st = lock(&mb.state);
         loop {
-            if let Some(m) = Self::pop(&mut st) {
+            if let Some((from, m)) = Self::pop(&mut st) {
                 drop(st);
                 mb.taken.notify_all();
+                self.last_sender = Some(from);
                 return Ok(Some(m));
             }
             let left = remaining(deadline);
@@ -282,6 +297,10 @@ impl Transport for MemoryTransport {
                 .unwrap_or_else(|p| p.into_inner())
                 .0;
         }
+    }
+
+    fn last_sender(&self) -> Option<Peer> {
+        self.last_sender
     }
 
     fn wait_connected(&mut self, to: Peer, timeout: Duration) -> Result<bool, TransportError> {
@@ -442,6 +461,34 @@ mod tests {
             world.send_hot(Peer::Agent(0), &frame(0)),
             Err(TransportError::NotConnected { .. })
         ));
+    }
+
+    #[test]
+    fn memory_reports_the_sender_of_each_message() {
+        let layout = SwarmLayout::new("mem-sender", 3, 64);
+        let hub = MemoryHub::new(&layout).unwrap();
+        let mut world = hub.endpoint(Peer::World).unwrap();
+        let mut coord = hub.endpoint(Peer::Coordinator).unwrap();
+        let mut a2 = hub.endpoint(Peer::Agent(2)).unwrap();
+        assert_eq!(world.last_sender(), None);
+        // A frame in module 0's name, sent by agent 2.
+        a2.send_hot(
+            Peer::World,
+            &HotFrame {
+                module: 0,
+                ..frame(1)
+            },
+        )
+        .unwrap();
+        coord.send_ctrl(Peer::World, b"c").unwrap();
+        assert!(world.recv(Duration::from_secs(1)).unwrap().is_some());
+        assert_eq!(world.last_sender(), Some(Peer::Agent(2)));
+        assert!(world.try_recv().unwrap().is_some());
+        assert_eq!(world.last_sender(), Some(Peer::Coordinator));
+        assert_eq!(world.try_recv().unwrap(), None);
+        assert_eq!(world.last_sender(), None);
+        assert_eq!(world.recv(Duration::from_millis(5)).unwrap(), None);
+        assert_eq!(world.last_sender(), None);
     }
 
     #[test]

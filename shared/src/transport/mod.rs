@@ -252,6 +252,17 @@ pub trait Transport {
     /// Blocks without spinning until a message arrives or the timeout passes;
     /// `Ok(None)` on timeout.
     fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError>;
+    /// The sender of the message the last [`Transport::recv`] or
+    /// [`Transport::try_recv`] returned; `None` if that call returned nothing
+    /// (or before the first). Application messages only.
+    ///
+    /// The sender is the peer the *sending transport* was opened as (the ipc
+    /// backend writes it into every message's header, the memory backend keeps
+    /// it beside the message), not something the application puts in its
+    /// payload: a process using this crate cannot send in another peer's name.
+    /// It is not bound to the OS process: a hostile process writing the run's
+    /// shared memory directly could still forge it.
+    fn last_sender(&self) -> Option<Peer>;
     /// Waits (polling every few ms, at most `timeout`) until `to` has opened
     /// its endpoint; `Ok(false)` on timeout. For start-up: a send to a peer
     /// that has not opened yet fails with [`TransportError::NotConnected`].
