@@ -623,3 +623,47 @@ fn asynchronous_run_with_a_hung_agent_reports_it_silent() {
     let world = std::fs::read_to_string(s.join("out/logs/world.log")).unwrap_or_default();
     assert!(world.contains("silent past the turn timeout"), "{world}");
 }
+
+#[test]
+fn a_flooding_agent_is_refused_and_the_curve_is_unchanged() {
+    // 200 bogus frames after each of agent 1's actions (stale steps, the current step in
+    // other modules' names, duplicates of its own action): about 10 times the world's
+    // hot-frame inbox (`hot_buffer_size(5)` = 21 frames) per turn.
+    let s = Scratch::new("rel-flood-ref");
+    let e = s.join("engine").display().to_string();
+    run(
+        "coordinator",
+        &[
+            "train",
+            "--modules",
+            "4",
+            "--episodes",
+            "20",
+            "--steps",
+            "20",
+            "--seed",
+            "9",
+            "--out",
+            &e,
+        ],
+    )
+    .ok();
+    let want = curve(&s.join("engine"));
+    let t0 = Instant::now();
+    let (clean, cs) = misbehaving("rel-flood-clean", "1=none", "abort", "20");
+    let clean_time = t0.elapsed();
+    clean.ok();
+    assert_eq!(curve(&cs.join("out")), want);
+    let t0 = Instant::now();
+    let (r, sc) = misbehaving("rel-flood", "1=flood:200", "abort", "20");
+    let flood_time = t0.elapsed();
+    let r = r.ok();
+    eprintln!("flood: clean run {clean_time:?}, with the flooder {flood_time:?}");
+    assert_eq!(curve(&sc.join("out")), want, "{}", r.stderr());
+    let world = std::fs::read_to_string(sc.join("out/logs/world.log")).expect("world.log");
+    assert!(
+        world.contains("requests refused in this episode"),
+        "{world}"
+    );
+    assert!(world.contains("requests refused over the run"), "{world}");
+}
