@@ -299,7 +299,13 @@ impl World {
         let n = self.lattice.module_count() as u32;
         let steps = self.cfg.steps;
         let model = self.cfg.observation;
-        let limit = self.cfg.async_clocks().episode_time_limit_ms;
+        let clocks = self.cfg.async_clocks();
+        let limit = clocks.episode_time_limit_ms;
+        // Silence is judged beyond the longest wait an agent's own clock may make between
+        // two requests (period with jitter, times the longest hold).
+        let own_wait = Duration::try_from_secs_f64(clocks.period * (1.0 + clocks.jitter) * 4e-3)
+            .unwrap_or(Duration::MAX);
+        let patience = self.turn_timeout.saturating_add(own_wait);
         let began = Instant::now();
         let mut taken = vec![0u32; n as usize];
         let mut next_seq = vec![0u32; n as usize];
@@ -332,7 +338,7 @@ impl World {
             let msg = self.t.recv(Duration::from_millis(200))?;
             if msg.is_none() || last_sweep.elapsed() > Duration::from_millis(100) {
                 last_sweep = Instant::now();
-                self.sweep_silent(episode, &last_seen, &mut finished, &taken)?;
+                self.sweep_silent(episode, patience, &last_seen, &mut finished, &taken)?;
             }
             let Some(msg) = msg else {
                 continue;
@@ -453,27 +459,26 @@ impl World {
     }
 
     /// Asynchronous episodes: every module that still owes actions and made no request
-    /// for the turn timeout is reported to the coordinator and made inert (it counts as
-    /// done); without a coordinator to tell, the episode fails.
+    /// for `patience` (the turn timeout plus its own clock's longest wait) is reported to
+    /// the coordinator and made inert (it counts as done); without a coordinator to tell,
+    /// the episode fails.
     fn sweep_silent(
         &mut self,
         episode: u32,
+        patience: Duration,
         last_seen: &[Instant],
         finished: &mut [bool],
         taken: &[u32],
     ) -> Result<()> {
         let silent: Vec<u32> = (0..finished.len() as u32)
-            .filter(|&i| {
-                !finished[i as usize] && last_seen[i as usize].elapsed() > self.turn_timeout
-            })
+            .filter(|&i| !finished[i as usize] && last_seen[i as usize].elapsed() > patience)
             .collect();
         if silent.is_empty() {
             return Ok(());
         }
         if !self.t.peer_alive(Peer::Coordinator)? {
             bail!(
-                "asynchronous episode {episode}: no request from {silent:?} for {:?} and the coordinator is gone",
-                self.turn_timeout
+                "asynchronous episode {episode}: no request from {silent:?} for {patience:?} and the coordinator is gone"
             );
         }
         for id in silent {
