@@ -210,6 +210,7 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                         &mut learner,
                         &mut rng,
                         &mut clock,
+                        flood_of(args.misbehave.as_deref(), args.agents),
                     )?;
                 }
                 Ok(other) => tracing::warn!(module = me, ?other, "unexpected frame; ignored"),
@@ -428,6 +429,52 @@ fn misbehave_after(
     Ok(())
 }
 
+/// Test-only (`flood:K` in an asynchronous episode): after own action `seq`, K bogus
+/// frames: duplicates of it, stale sequence numbers, observations and actions in other
+/// modules' names at the same sequence number.
+fn flood_async(
+    t: &mut IpcTransport,
+    me: u32,
+    episode: u32,
+    seq: u32,
+    action: u8,
+    (k, agents): (u32, u32),
+) -> Result<()> {
+    for i in 0..k {
+        let other = if agents > 1 {
+            (me + 1 + i % (agents - 1)) % agents
+        } else {
+            me
+        };
+        let f = match i % 4 {
+            0 => AgentToWorld::ActAsync {
+                module: me,
+                episode,
+                seq,
+                action,
+            },
+            1 => AgentToWorld::Observe {
+                module: me,
+                episode,
+                seq: seq.wrapping_sub(1 + i % 5),
+            },
+            2 => AgentToWorld::Observe {
+                module: other,
+                episode,
+                seq,
+            },
+            _ => AgentToWorld::ActAsync {
+                module: other,
+                episode,
+                seq,
+                action: 2,
+            },
+        };
+        t.send_hot(Peer::World, &f.encode())?;
+    }
+    Ok(())
+}
+
 fn send_updated(
     t: &mut IpcTransport,
     me: u32,
@@ -448,9 +495,20 @@ fn send_updated(
     Ok(())
 }
 
+/// Test-only (`--misbehave flood:K`): how many bogus frames to send after each own
+/// asynchronous action.
+fn flood_of(how: Option<&str>, agents: u32) -> (u32, u32) {
+    match how.and_then(|h| h.strip_prefix("flood:")) {
+        Some(k) => (k.parse().unwrap_or(0), agents),
+        None => (0, agents),
+    }
+}
+
 /// One asynchronous episode on this module's own clock: `steps` times, wait (the
 /// configured period with jitter, or not at all), ask for the observation, choose, and
 /// send the action; the world applies it when it arrives. Returns how many moved.
+/// `flood` (test-only): (K, agents): K bogus frames after each action.
+#[allow(clippy::too_many_arguments)]
 fn run_async_episode(
     t: &mut IpcTransport,
     cfg: &RunConfig,
@@ -460,6 +518,7 @@ fn run_async_episode(
     learner: &mut Learner,
     rng: &mut shared::rng::Pcg64Mcg,
     clock: &mut shared::rng::Pcg64Mcg,
+    flood: (u32, u32),
 ) -> Result<u64> {
     let spec = cfg.async_clocks();
     let mut moved = 0;
@@ -510,6 +569,7 @@ fn run_async_episode(
             }
             .encode(),
         )?;
+        flood_async(t, me, episode, seq, a as u8, flood)?;
         loop {
             match await_world(t, me)? {
                 WorldToAgent::ActResult {

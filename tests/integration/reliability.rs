@@ -667,3 +667,18 @@ fn a_flooding_agent_is_refused_and_the_curve_is_unchanged() {
     );
     assert!(world.contains("requests refused over the run"), "{world}");
 }
+
+#[test]
+fn a_flooding_agent_in_an_asynchronous_run_is_refused_and_the_accounting_holds() {
+    // After each of agent 1's actions 100 bogus frames: duplicates, stale observations,
+    // observations and actions in other modules' names. The coordinator fails the run if
+    // an episode's accounting is off (requests != 4 x T, or moves applied != moves the
+    // agents were told of): an action taken in another module's name would do that.
+    let (r, s) = async_fault("rel-async-flood", "1=flood:100", "abort");
+    let r = r.ok();
+    let c = curve(&s.join("out"));
+    assert_eq!(c.lines().count(), 31, "{c}\n{}", r.stderr());
+    assert!(marked(&c).is_empty(), "{c}");
+    let world = std::fs::read_to_string(s.join("out/logs/world.log")).expect("world.log");
+    assert!(world.contains("requests refused over the run"), "{world}");
+}
