@@ -6,6 +6,7 @@ use shared::config::RunConfig;
 use shared::messages::agent_to_coordinator::AgentToCoordinator;
 use shared::messages::agent_to_world::AgentToWorld;
 use shared::messages::coordinator_to_agent::{CoordinatorToAgent, WireCounts};
+use shared::messages::coordinator_to_world::CoordinatorToWorld;
 use shared::messages::world_to_agent::WorldToAgent;
 use shared::messages::{decode, encode, Direction};
 use shared::rng::{self, Stream};
@@ -40,12 +41,14 @@ pub struct AgentArgs {
     pub orphan_timeout_ms: u64,
     /// Fault injection for tests: `crash-at:K` (abort at episode K's first turn),
     /// `hang-at:K` (stop answering at episode K), `garbage` (send undecodable control
-    /// messages and out-of-range frames besides the real ones), `claim-id:J` (send
-    /// actions in module J's name too, before its own), `claim-id-late:J` (the same, right
-    /// after its own action of the step: the forged frame waits in the world's queue for
-    /// module J's turn of the same round), `flood:K` (after each own action, K bogus
-    /// frames: stale steps, other modules' ids, duplicates of its own action),
-    /// `old-protocol` (say hello in protocol version 1).
+    /// messages to the coordinator and the world, and out-of-range frames, besides the
+    /// real ones), `claim-id:J` (send actions in module J's name too, before its own),
+    /// `claim-id-late:J` (the same, right after its own action of the step: the forged
+    /// frame waits in the world's queue for module J's turn of the same round), `flood:K`
+    /// (after each own action, K bogus frames: stale steps, other modules' ids,
+    /// duplicates of its own action; also in asynchronous episodes),
+    /// `forge-ctrl:J` (send the world an order in the coordinator's name to make module J
+    /// inert, every turn), `old-protocol` (say hello in protocol version 1).
     #[arg(long, hide = true)]
     pub misbehave: Option<String>,
 }
@@ -352,6 +355,8 @@ fn misbehave(how: &str, t: &mut IpcTransport, me: u32, e: u32, step: u32) -> Res
         }
         "garbage" => {
             t.send_ctrl(Peer::Coordinator, &[1, 2, 0, 0xff, 0xff, 0xff, 0xff, 0xff])?;
+            // Undecodable control bytes to the world too.
+            t.send_ctrl(Peer::World, &[3, 2, 0, 0xff, 0xff, 0xff])?;
             let mut f = AgentToWorld::Act {
                 module: me,
                 episode: e,
@@ -366,6 +371,14 @@ fn misbehave(how: &str, t: &mut IpcTransport, me: u32, e: u32, step: u32) -> Res
             t.send_hot(Peer::World, &f)?;
             f.kind = 99; // an unknown kind
             t.send_hot(Peer::World, &f)?;
+        }
+        "forge-ctrl" if k != me => {
+            // An order to the world in the coordinator's name: make module k inert.
+            let order = CoordinatorToWorld::SetInert {
+                module: k,
+                inert: true,
+            };
+            t.send_ctrl(Peer::World, &encode(Direction::CoordinatorToWorld, &order))?;
         }
         "claim-id" if k != me => {
             let f = AgentToWorld::Act {

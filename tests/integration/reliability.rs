@@ -384,7 +384,15 @@ fn garbage_and_impostor_frames_are_refused_and_the_curve_is_unchanged() {
     // forged frame is already queued when the world waits for module 3. Only the sender
     // the transport reports tells it from module 3's own (this run's curve differed from
     // the engine's when the world did not look at the sender).
-    for spec in ["0=garbage", "3=claim-id:1", "0=claim-id-late:3"] {
+    // `forge-ctrl`: agent 1 sends the world, every turn, an order in the coordinator's
+    // name to make module 2 inert; the world takes orders from the coordinator only (and
+    // `garbage` sends it undecodable control bytes, which stopped the world before).
+    for spec in [
+        "0=garbage",
+        "3=claim-id:1",
+        "0=claim-id-late:3",
+        "1=forge-ctrl:2",
+    ] {
         let (r, sc) = misbehaving("rel-garbage", spec, "abort", "20");
         r.ok();
         assert_eq!(

@@ -132,6 +132,7 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
             continue;
         };
         match msg {
+            Incoming::Ctrl(_) if !w.from_the_coordinator() => {}
             Incoming::Ctrl(bytes) => {
                 match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
                     Ok(CoordinatorToWorld::Welcome) => {}
@@ -345,6 +346,7 @@ impl World {
             };
             let f = match msg {
                 Incoming::Hot(f) => f,
+                Incoming::Ctrl(_) if !self.from_the_coordinator() => continue,
                 Incoming::Ctrl(bytes) => {
                     match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
                         Ok(CoordinatorToWorld::Shutdown) => {
@@ -562,6 +564,23 @@ impl World {
         false
     }
 
+    /// Whether the control message just received came from the coordinator. Agents may
+    /// send control messages to the world (the routing allows it) but the world takes
+    /// orders from the coordinator only: anything else is refused and counted (before
+    /// decoding, so an agent's garbage cannot stop the world either).
+    fn from_the_coordinator(&mut self) -> bool {
+        let sender = self.t.last_sender();
+        if sender == Some(Peer::Coordinator) {
+            return true;
+        }
+        refuse!(
+            self,
+            sender = %sender.map_or_else(|| "unknown".to_string(), |p| p.to_string()),
+            "control message not from the coordinator refused"
+        );
+        false
+    }
+
     /// Module `id`'s action, or `None` if it became inert while the world waited (its
     /// agent failed: the coordinator said so, or it stayed silent past the turn timeout
     /// while the coordinator is there to hear about it).
@@ -634,6 +653,7 @@ impl World {
                         );
                     }
                 },
+                Incoming::Ctrl(_) if !self.from_the_coordinator() => {}
                 Incoming::Ctrl(bytes) => {
                     match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
                         Ok(CoordinatorToWorld::Shutdown) => {
