@@ -146,19 +146,19 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
                                 "episode {episode} asks for {modules} modules, this world has {n}"
                             );
                         }
-                        w.summarize_refusals(episode.wrapping_sub(1));
+                        w.summarize_refusals(None);
                         let done = match w.cfg.execution {
                             shared::config::Execution::Sync => w.run_sync(episode, beta)?,
                             shared::config::Execution::Async => w.run_async(episode, beta)?,
                         };
-                        w.summarize_refusals(episode);
+                        w.summarize_refusals(Some(episode));
                         w.t.send_ctrl(
                             Peer::Coordinator,
                             &encode(Direction::WorldToCoordinator, &done),
                         )?;
                     }
                     Ok(CoordinatorToWorld::Shutdown) => {
-                        w.summarize_refusals(u32::MAX);
+                        w.summarize_refusals(None);
                         if w.refused > 0 {
                             tracing::warn!(refused = w.refused, "requests refused over the run");
                         }
@@ -183,16 +183,23 @@ impl World {
         self.refused_now <= LOUD_REFUSALS
     }
 
-    /// Logs how many requests episode `episode` refused (if any) and starts counting
-    /// afresh.
-    fn summarize_refusals(&mut self, episode: u32) {
+    /// Logs how many requests were refused in episode `episode` (`None`: since the last
+    /// episode, outside any) and starts counting afresh.
+    fn summarize_refusals(&mut self, episode: Option<u32>) {
         if self.refused_now > 0 {
-            tracing::warn!(
-                episode,
-                refused = self.refused_now,
-                total = self.refused,
-                "requests refused in this episode"
-            );
+            match episode {
+                Some(episode) => tracing::warn!(
+                    episode,
+                    refused = self.refused_now,
+                    total = self.refused,
+                    "requests refused in this episode"
+                ),
+                None => tracing::warn!(
+                    refused = self.refused_now,
+                    total = self.refused,
+                    "requests refused between episodes"
+                ),
+            }
         }
         self.refused_now = 0;
     }
