@@ -18,6 +18,16 @@
 //! receiver's wake service; the receiver blocks on its listener (no spinning),
 //! and after every wake drains the pending events and then both subscribers.
 //!
+//! # Senders
+//!
+//! Every message carries a [`MsgHeader`] written by the sending endpoint: its
+//! own peer code, flags and a per-pair sequence number. The receiving endpoint
+//! keeps the sender with each queued message and reports it through
+//! [`Transport::last_sender`], so the application can refuse a message in
+//! another peer's name. The header is written by the sending process into
+//! shared memory it can write: this guards against a process that uses this
+//! crate, not against one that writes the run's shared memory directly.
+//!
 //! # Limits
 //!
 //! Limits are derived from the layout only (see [`InboxLimits`]) and every

@@ -6,8 +6,9 @@
 //! message-size limit, the same bounded inboxes (a full inbox makes the sender
 //! wait up to [`MemoryHub::with_send_timeout`], then fail with
 //! [`TransportError::ReceiverFull`]), `NotConnected` / `PeerGone` when the
-//! receiver has no live endpoint, and a lossy state broadcast that keeps the
-//! newest snapshot for late observers.
+//! receiver has no live endpoint, a lossy state broadcast that keeps the
+//! newest snapshot for late observers, and the sender of every message
+//! ([`Transport::last_sender`]: the peer whose endpoint sent it).
 
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, Weak};
