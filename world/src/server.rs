@@ -132,7 +132,7 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
             continue;
         };
         match msg {
-            Incoming::Ctrl(_) if !w.from_the_coordinator() => {}
+            Incoming::Ctrl(_) if !w.sent_by_the_coordinator() => {}
             Incoming::Ctrl(bytes) => {
                 match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
                     Ok(CoordinatorToWorld::Welcome) => {}
@@ -353,7 +353,7 @@ impl World {
             };
             let f = match msg {
                 Incoming::Hot(f) => f,
-                Incoming::Ctrl(_) if !self.from_the_coordinator() => continue,
+                Incoming::Ctrl(_) if !self.sent_by_the_coordinator() => continue,
                 Incoming::Ctrl(bytes) => {
                     match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
                         Ok(CoordinatorToWorld::Shutdown) => {
@@ -575,7 +575,7 @@ impl World {
     /// send control messages to the world (the routing allows it) but the world takes
     /// orders from the coordinator only: anything else is refused and counted (before
     /// decoding, so an agent's garbage cannot stop the world either).
-    fn from_the_coordinator(&mut self) -> bool {
+    fn sent_by_the_coordinator(&mut self) -> bool {
         let sender = self.t.last_sender();
         if sender == Some(Peer::Coordinator) {
             return true;
@@ -660,7 +660,7 @@ impl World {
                         );
                     }
                 },
-                Incoming::Ctrl(_) if !self.from_the_coordinator() => {}
+                Incoming::Ctrl(_) if !self.sent_by_the_coordinator() => {}
                 Incoming::Ctrl(bytes) => {
                     match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
                         Ok(CoordinatorToWorld::Shutdown) => {
