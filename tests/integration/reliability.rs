@@ -690,3 +690,18 @@ fn a_flooding_agent_in_an_asynchronous_run_is_refused_and_the_accounting_holds()
     let world = std::fs::read_to_string(s.join("out/logs/world.log")).expect("world.log");
     assert!(world.contains("requests refused over the run"), "{world}");
 }
+
+#[test]
+fn asynchronous_run_with_a_crashing_agent_and_abort_stops_the_world_mid_episode() {
+    let t0 = Instant::now();
+    let (r, s) = async_fault("rel-async-abort", "1=crash-at:12", "abort");
+    eprintln!("async crash, abort: run took {:?}", t0.elapsed());
+    r.fails().stderr_has("--on-agent-failure abort");
+    // The world-server took the coordinator's Shutdown in the middle of episode 12
+    // (before, it ignored it and gave up only after its turn timeout).
+    let world = std::fs::read_to_string(s.join("out/logs/world.log")).expect("world.log");
+    assert!(
+        world.contains("shut down by the coordinator mid-episode"),
+        "{world}"
+    );
+}
