@@ -6,6 +6,7 @@ use shared::config::RunConfig;
 use shared::messages::agent_to_coordinator::AgentToCoordinator;
 use shared::messages::agent_to_world::AgentToWorld;
 use shared::messages::coordinator_to_agent::{CoordinatorToAgent, WireCounts};
+use shared::messages::coordinator_to_world::CoordinatorToWorld;
 use shared::messages::world_to_agent::WorldToAgent;
 use shared::messages::{decode, encode, Direction};
 use shared::rng::{self, Stream};
@@ -40,8 +41,14 @@ pub struct AgentArgs {
     pub orphan_timeout_ms: u64,
     /// Fault injection for tests: `crash-at:K` (abort at episode K's first turn),
     /// `hang-at:K` (stop answering at episode K), `garbage` (send undecodable control
-    /// messages and out-of-range frames besides the real ones), `claim-id:J` (send
-    /// actions in module J's name too), `old-protocol` (say hello in protocol version 1).
+    /// messages to the coordinator and the world, and out-of-range frames, besides the
+    /// real ones), `claim-id:J` (send actions in module J's name too, before its own),
+    /// `claim-id-late:J` (the same, right after its own action of the step: the forged
+    /// frame waits in the world's queue for module J's turn of the same round), `flood:K`
+    /// (after each own action, K bogus frames: stale steps, other modules' ids,
+    /// duplicates of its own action; also in asynchronous episodes),
+    /// `forge-ctrl:J` (send the world an order in the coordinator's name to make module J
+    /// inert, every turn), `old-protocol` (say hello in protocol version 1).
     #[arg(long, hide = true)]
     pub misbehave: Option<String>,
 }
@@ -182,6 +189,9 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                         action: a as u8,
                     };
                     t.send_hot(Peer::World, &reply.encode())?;
+                    if let Some(m) = &args.misbehave {
+                        misbehave_after(m, &mut t, me, args.agents, e, step, a as u8)?;
+                    }
                 }
                 Ok(WorldToAgent::Start {
                     module,
@@ -189,6 +199,9 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                     steps,
                     beta,
                 }) if module == me => {
+                    if let Some(m) = &args.misbehave {
+                        misbehave(m, &mut t, me, e, 0)?;
+                    }
                     learner.begin_episode(beta);
                     episode = Some(e);
                     moved = run_async_episode(
@@ -200,6 +213,7 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                         &mut learner,
                         &mut rng,
                         &mut clock,
+                        flood_of(args.misbehave.as_deref(), args.agents),
                     )?;
                 }
                 Ok(other) => tracing::warn!(module = me, ?other, "unexpected frame; ignored"),
@@ -346,6 +360,11 @@ fn misbehave(how: &str, t: &mut IpcTransport, me: u32, e: u32, step: u32) -> Res
             g.extend_from_slice(&shared::messages::PROTOCOL_VERSION.to_le_bytes());
             g.extend_from_slice(&[0xff; 5]);
             t.send_ctrl(Peer::Coordinator, &g)?;
+            // Undecodable control bytes to the world too.
+            let mut w = vec![Direction::CoordinatorToWorld as u8];
+            w.extend_from_slice(&shared::messages::PROTOCOL_VERSION.to_le_bytes());
+            w.extend_from_slice(&[0xff; 3]);
+            t.send_ctrl(Peer::World, &w)?;
             let mut f = AgentToWorld::Act {
                 module: me,
                 episode: e,
@@ -360,6 +379,14 @@ fn misbehave(how: &str, t: &mut IpcTransport, me: u32, e: u32, step: u32) -> Res
             t.send_hot(Peer::World, &f)?;
             f.kind = 99; // an unknown kind
             t.send_hot(Peer::World, &f)?;
+        }
+        "forge-ctrl" if k != me => {
+            // An order to the world in the coordinator's name: make module k inert.
+            let order = CoordinatorToWorld::SetInert {
+                module: k,
+                inert: true,
+            };
+            t.send_ctrl(Peer::World, &encode(Direction::CoordinatorToWorld, &order))?;
         }
         "claim-id" if k != me => {
             let f = AgentToWorld::Act {
@@ -386,6 +413,99 @@ fn pong(t: &mut IpcTransport, me: u32, nonce: u64) -> Result<()> {
     Ok(())
 }
 
+/// Test-only fault injection (`--misbehave`) right after this agent's own action
+/// `action` for (`e`, `step`).
+fn misbehave_after(
+    how: &str,
+    t: &mut IpcTransport,
+    me: u32,
+    agents: u32,
+    e: u32,
+    step: u32,
+    action: u8,
+) -> Result<()> {
+    let (what, arg) = how.split_once(':').unwrap_or((how, ""));
+    let k: u32 = arg.parse().unwrap_or(0);
+    let act = |module, step, action| {
+        AgentToWorld::Act {
+            module,
+            episode: e,
+            step,
+            action,
+        }
+        .encode()
+    };
+    match what {
+        "claim-id-late" if k != me && k < agents => {
+            t.send_hot(Peer::World, &act(k, step, 2))?;
+        }
+        "flood" => {
+            for i in 0..k {
+                let f = match i % 3 {
+                    // a stale step of its own
+                    0 => act(me, step.wrapping_sub(1 + i % 7), action),
+                    // the current step in another module's name
+                    1 if agents > 1 => act((me + 1 + i % (agents - 1)) % agents, step, 2),
+                    // a duplicate of its own action
+                    _ => act(me, step, action),
+                };
+                // A send refused after the transport's send timeout (the world's inbox
+                // stayed full) ends this agent with that error: the coordinator then
+                // takes it for failed (restart / inert / abort).
+                t.send_hot(Peer::World, &f)?;
+            }
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
+/// Test-only (`flood:K` in an asynchronous episode): after own action `seq`, K bogus
+/// frames: duplicates of it, stale sequence numbers, observations and actions in other
+/// modules' names at the same sequence number.
+fn flood_async(
+    t: &mut IpcTransport,
+    me: u32,
+    episode: u32,
+    seq: u32,
+    action: u8,
+    (k, agents): (u32, u32),
+) -> Result<()> {
+    for i in 0..k {
+        let other = if agents > 1 {
+            (me + 1 + i % (agents - 1)) % agents
+        } else {
+            me
+        };
+        let f = match i % 4 {
+            0 => AgentToWorld::ActAsync {
+                module: me,
+                episode,
+                seq,
+                action,
+            },
+            1 => AgentToWorld::Observe {
+                module: me,
+                episode,
+                seq: seq.wrapping_sub(1 + i % 5),
+            },
+            2 => AgentToWorld::Observe {
+                module: other,
+                episode,
+                seq,
+            },
+            _ => AgentToWorld::ActAsync {
+                module: other,
+                episode,
+                seq,
+                action: 2,
+            },
+        };
+        t.send_hot(Peer::World, &f.encode())?;
+    }
+    Ok(())
+}
+
 fn send_updated(
     t: &mut IpcTransport,
     me: u32,
@@ -406,9 +526,20 @@ fn send_updated(
     Ok(())
 }
 
+/// Test-only (`--misbehave flood:K`): how many bogus frames to send after each own
+/// asynchronous action.
+fn flood_of(how: Option<&str>, agents: u32) -> (u32, u32) {
+    match how.and_then(|h| h.strip_prefix("flood:")) {
+        Some(k) => (k.parse().unwrap_or(0), agents),
+        None => (0, agents),
+    }
+}
+
 /// One asynchronous episode on this module's own clock: `steps` times, wait (the
 /// configured period with jitter, or not at all), ask for the observation, choose, and
 /// send the action; the world applies it when it arrives. Returns how many moved.
+/// `flood` (test-only): (K, agents): K bogus frames after each action.
+#[allow(clippy::too_many_arguments)]
 fn run_async_episode(
     t: &mut IpcTransport,
     cfg: &RunConfig,
@@ -418,6 +549,7 @@ fn run_async_episode(
     learner: &mut Learner,
     rng: &mut shared::rng::Pcg64Mcg,
     clock: &mut shared::rng::Pcg64Mcg,
+    flood: (u32, u32),
 ) -> Result<u64> {
     let spec = cfg.async_clocks();
     let mut moved = 0;
@@ -468,6 +600,7 @@ fn run_async_episode(
             }
             .encode(),
         )?;
+        flood_async(t, me, episode, seq, a as u8, flood)?;
         loop {
             match await_world(t, me)? {
                 WorldToAgent::ActResult {
