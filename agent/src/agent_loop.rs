@@ -48,7 +48,9 @@ pub struct AgentArgs {
     /// (after each own action, K bogus frames: stale steps, other modules' ids,
     /// duplicates of its own action; also in asynchronous episodes),
     /// `forge-ctrl:J` (send the world an order in the coordinator's name to make module J
-    /// inert, every turn), `old-protocol` (say hello in protocol version 1).
+    /// inert, every turn), `forge-counts:J` (pooled: at each episode's end send the
+    /// coordinator its counters in module J's name before its own), `old-protocol` (say
+    /// hello in protocol version 1).
     #[arg(long, hide = true)]
     pub misbehave: Option<String>,
 }
@@ -229,6 +231,24 @@ pub fn run_agent(args: &AgentArgs) -> Result<()> {
                     CoordinatorToAgent::EpisodeEnd { episode: e, reward } => {
                         if cfg.learning == shared::config::Learning::Pooled {
                             let counts = to_wire(&learner.episode_counts());
+                            if let Some(j) = args
+                                .misbehave
+                                .as_deref()
+                                .and_then(|m| m.strip_prefix("forge-counts:"))
+                                .and_then(|j| j.parse::<u32>().ok())
+                                .filter(|&j| j != me)
+                            {
+                                // Test-only: my counters in module j's name, first.
+                                let forged = AgentToCoordinator::Counts {
+                                    module: j,
+                                    episode: e,
+                                    counts: counts.clone(),
+                                };
+                                t.send_ctrl(
+                                    Peer::Coordinator,
+                                    &encode(Direction::AgentToCoordinator, &forged),
+                                )?;
+                            }
                             let msg = AgentToCoordinator::Counts {
                                 module: me,
                                 episode: e,

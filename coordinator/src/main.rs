@@ -96,7 +96,7 @@ enum Command {
         #[arg(long, default_value_t = 2000)]
         agent_timeout_ms: u64,
         /// Test-only fault injection: MODULE=SPEC passes `--misbehave SPEC` to that
-        /// module's first agent process (crash-at:K, hang-at:K, garbage, claim-id:J).
+        /// module's first agent process (crash-at:K, hang-at:K, garbage, claim-id:J, ...; the list: `AgentArgs::misbehave` in agent/src/agent_loop.rs).
         #[arg(long, hide = true, value_name = "MODULE=SPEC")]
         agent_misbehave: Vec<String>,
     },

@@ -387,11 +387,16 @@ fn garbage_and_impostor_frames_are_refused_and_the_curve_is_unchanged() {
     // `forge-ctrl`: agent 1 sends the world, every turn, an order in the coordinator's
     // name to make module 2 inert; the world takes orders from the coordinator only (and
     // `garbage` sends it undecodable control bytes, which stopped the world before).
+    // `forge-counts`: agent 0 sends the coordinator, at every episode's end, its counters
+    // in module 2's name before module 2 does; the coordinator takes a module's message
+    // from that module's agent only (before, the forged counters replaced module 2's in
+    // the pooled sum).
     for spec in [
         "0=garbage",
         "3=claim-id:1",
         "0=claim-id-late:3",
         "1=forge-ctrl:2",
+        "0=forge-counts:2",
     ] {
         let (r, sc) = misbehaving("rel-garbage", spec, "abort", "20");
         r.ok();

@@ -185,6 +185,23 @@ impl Driver {
                         } else {
                             decode(Direction::AgentToCoordinator, &bytes).map(Up::Agent)
                         };
+                        // Bound to the sending transport: the world speaks for itself,
+                        // an agent for its own module only.
+                        let sender = self.t.last_sender();
+                        let genuine = match &up {
+                            Ok(Up::World(_)) => sender == Some(Peer::World),
+                            Ok(Up::Agent(m)) => sender == Some(Peer::Agent(m.module())),
+                            _ => true,
+                        };
+                        if !genuine {
+                            self.refused += 1;
+                            tracing::warn!(
+                                ?sender,
+                                what = up.as_ref().map(describe).unwrap_or_default(),
+                                "control message in another process's name refused"
+                            );
+                            continue;
+                        }
                         match up {
                             Ok(Up::Agent(AgentToCoordinator::Pong { module, .. })) => {
                                 if let Some(Some(w)) = self.hb.watch.get_mut(module as usize) {

@@ -38,3 +38,20 @@ pub enum AgentToCoordinator {
     /// Answer to `Ping`.
     Pong { module: u32, nonce: u64 },
 }
+
+impl AgentToCoordinator {
+    /// The module the message speaks for (the coordinator checks that its sender is
+    /// that module's agent).
+    pub fn module(&self) -> u32 {
+        match self {
+            AgentToCoordinator::Hello { module, .. }
+            | AgentToCoordinator::Counts { module, .. }
+            | AgentToCoordinator::Updated { module, .. }
+            | AgentToCoordinator::Saved { module, .. }
+            | AgentToCoordinator::Problem { module, .. }
+            | AgentToCoordinator::State { module, .. }
+            | AgentToCoordinator::Restored { module }
+            | AgentToCoordinator::Pong { module, .. } => *module,
+        }
+    }
+}
