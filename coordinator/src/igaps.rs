@@ -102,6 +102,21 @@ pub struct StageRecord {
     pub final_mean: f64,
 }
 
+impl StageRecord {
+    /// Logs the stage's end.
+    pub fn log(&self) {
+        tracing::info!(
+            stage = self.stage,
+            modules = self.modules,
+            first_episode = self.first_episode,
+            episodes = self.episodes,
+            end = self.end.name(),
+            final_mean = self.final_mean,
+            "IGAPS stage done"
+        );
+    }
+}
+
 /// `stages.csv`'s text.
 pub fn stages_csv(stages: &[StageRecord]) -> String {
     let mut s = String::from("stage,modules,first_episode,episodes,end,final_mean\n");
@@ -486,15 +501,7 @@ pub fn run_igaps_from(
             }
         };
         let rec = plan.record(k, start as u32, &rows[start..], end);
-        tracing::info!(
-            stage = k,
-            modules = rec.modules,
-            first_episode = rec.first_episode,
-            episodes = rec.episodes,
-            end = end.name(),
-            final_mean = rec.final_mean,
-            "IGAPS stage done"
-        );
+        rec.log();
         stages.push(rec);
         prev = Some(engine);
     }

@@ -593,48 +593,68 @@ fn marked(curve: &str) -> Vec<&str> {
         .collect()
 }
 
-#[test]
-fn asynchronous_run_with_a_crashing_agent_and_inert_goes_on() {
+/// An asynchronous 30-episode run with fault `spec` under `policy` completes, and only
+/// episode `episode` is marked, with `event`. Returns its scratch directory and the
+/// coordinator's stderr.
+fn async_fault_marks(
+    tag: &str,
+    spec: &str,
+    policy: &str,
+    episode: u32,
+    event: &str,
+) -> (Scratch, String) {
     let t0 = Instant::now();
-    let (r, s) = async_fault("rel-async-inert", "1=crash-at:12", "inert");
+    let (r, s) = async_fault(tag, spec, policy);
     let r = r.ok();
-    eprintln!("async crash, inert: run took {:?}", t0.elapsed());
+    eprintln!("async {spec}, {policy}: run took {:?}", t0.elapsed());
     let c = curve(&s.join("out"));
     assert_eq!(c.lines().count(), 31, "{c}\n{}", r.stderr());
     let m = marked(&c);
     assert_eq!(m.len(), 1, "{m:?}\n{}", r.stderr());
-    assert!(m[0].starts_with("12,"), "{m:?}");
-    assert!(m[0].ends_with("agent-1-died;inert"), "{m:?}");
+    assert!(m[0].starts_with(&format!("{episode},")), "{m:?}");
+    assert!(m[0].ends_with(event), "{m:?}");
+    (s, r.stderr())
+}
+
+#[test]
+fn asynchronous_run_with_a_crashing_agent_and_inert_goes_on() {
+    async_fault_marks(
+        "rel-async-inert",
+        "1=crash-at:12",
+        "inert",
+        12,
+        "agent-1-died;inert",
+    );
 }
 
 #[test]
 fn asynchronous_run_with_a_crashing_agent_restarts_it() {
-    let t0 = Instant::now();
-    let (r, s) = async_fault("rel-async-restart", "1=crash-at:12", "restart");
-    let r = r.ok();
-    eprintln!("async crash, restart: run took {:?}", t0.elapsed());
-    let c = curve(&s.join("out"));
-    assert_eq!(c.lines().count(), 31, "{c}\n{}", r.stderr());
-    let m = marked(&c);
-    assert_eq!(m.len(), 1, "{m:?}\n{}", r.stderr());
-    assert!(m[0].starts_with("12,"), "{m:?}");
-    assert!(m[0].ends_with("agent-1-died;agent-1-restarted"), "{m:?}");
+    async_fault_marks(
+        "rel-async-restart",
+        "1=crash-at:12",
+        "restart",
+        12,
+        "agent-1-died;agent-1-restarted",
+    );
 }
 
 #[test]
 fn asynchronous_run_with_a_hung_agent_reports_it_silent() {
-    let t0 = Instant::now();
-    let (r, s) = async_fault("rel-async-hang", "2=hang-at:5", "inert");
-    let r = r.ok();
-    eprintln!("async hang, inert: run took {:?}", t0.elapsed());
-    let c = curve(&s.join("out"));
-    assert_eq!(c.lines().count(), 31, "{c}\n{}", r.stderr());
-    let m = marked(&c);
-    assert_eq!(m.len(), 1, "{m:?}\n{}", r.stderr());
-    assert!(m[0].starts_with("5,"), "{m:?}");
-    assert!(m[0].ends_with("agent-2-died;inert"), "{m:?}");
+    // Two detectors race here, both right: the world-server (no request within the turn
+    // timeout plus the agent's own clock) and the coordinator's heartbeats (two pings
+    // unanswered for longer than the agent timeout).
+    let (s, err) = async_fault_marks(
+        "rel-async-hang",
+        "2=hang-at:5",
+        "inert",
+        5,
+        "agent-2-died;inert",
+    );
     let world = std::fs::read_to_string(s.join("out/logs/world.log")).unwrap_or_default();
-    assert!(world.contains("silent past the turn timeout"), "{world}");
+    assert!(
+        world.contains("silent past the turn timeout") || err.contains("no answer to"),
+        "{world}\n{err}"
+    );
 }
 
 #[test]

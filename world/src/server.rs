@@ -498,22 +498,29 @@ impl World {
             let alive = self.t.peer_alive(Peer::Agent(id))?;
             tracing::warn!(
                 id,
-                episode,
                 taken = taken[id as usize],
                 alive,
-                "agent silent past the turn timeout; inert"
+                "asynchronous episode"
             );
-            let msg = WorldToCoordinator::AgentSilent {
-                module: id,
-                episode,
-            };
-            self.t.send_ctrl(
-                Peer::Coordinator,
-                &encode(Direction::WorldToCoordinator, &msg),
-            )?;
-            self.inert[id as usize] = true;
+            self.report_silent(id, episode)?;
             finished[id as usize] = true;
         }
+        Ok(())
+    }
+
+    /// Module `id` stayed silent past the turn timeout: it is inert from now on, and the
+    /// coordinator hears of it (`AgentSilent`) and decides (kill and restart, or abort).
+    fn report_silent(&mut self, id: u32, episode: u32) -> Result<()> {
+        tracing::warn!(id, episode, "agent silent past the turn timeout; inert");
+        let msg = WorldToCoordinator::AgentSilent {
+            module: id,
+            episode,
+        };
+        self.t.send_ctrl(
+            Peer::Coordinator,
+            &encode(Direction::WorldToCoordinator, &msg),
+        )?;
+        self.inert[id as usize] = true;
         Ok(())
     }
 
@@ -680,22 +687,8 @@ impl World {
                 if self.t.peer_alive(Peer::Coordinator)? {
                     // The coordinator decides (kill and restart, inert, or abort);
                     // meanwhile the module is a passive block.
-                    tracing::warn!(
-                        id,
-                        episode,
-                        step,
-                        alive,
-                        "agent silent past the turn timeout; inert"
-                    );
-                    let msg = WorldToCoordinator::AgentSilent {
-                        module: id,
-                        episode,
-                    };
-                    self.t.send_ctrl(
-                        Peer::Coordinator,
-                        &encode(Direction::WorldToCoordinator, &msg),
-                    )?;
-                    self.inert[id as usize] = true;
+                    tracing::warn!(id, step, alive, "synchronous turn");
+                    self.report_silent(id, episode)?;
                     bail!(InertNow);
                 }
                 bail!(

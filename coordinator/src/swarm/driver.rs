@@ -1349,14 +1349,7 @@ fn episodes(
                 let stage_rows = &p.rows[p.stage_start..];
                 if let Some(end) = plan.over(p.stage, p.stage_start as u32, stage_rows) {
                     let rec = plan.record(p.stage, p.stage_start as u32, stage_rows, end);
-                    tracing::info!(
-                        stage = rec.stage,
-                        modules = rec.modules,
-                        episodes = rec.episodes,
-                        end = end.name(),
-                        final_mean = rec.final_mean,
-                        "IGAPS stage done"
-                    );
+                    rec.log();
                     p.stages.push(rec);
                     if plan.is_last(p.stage) {
                         return Ok(());
