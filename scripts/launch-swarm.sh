@@ -4,16 +4,18 @@
 #
 #   scripts/launch-swarm.sh --modules 6                 # 6 agent processes, sensible defaults
 #   scripts/launch-swarm.sh --modules 20 --episodes 2000 --seed 3 --out runs/swarm20
+#   scripts/launch-swarm.sh --algorithm igaps --modules 10   # agents join stage by stage
 #
 # Takes every option of `coordinator train` (see `coordinator swarm --help`); builds the
 # binaries (release) if they are missing or stale, and returns the run's exit status.
+# Watch the robot live from another terminal: target/release/coordinator watch runs/swarm
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 
 case "${1:-}" in
     -h|--help)
-        sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//'
+        sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'
         exit 0
         ;;
 esac

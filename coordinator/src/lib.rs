@@ -11,3 +11,4 @@ pub mod plot;
 pub mod render;
 pub mod swarm;
 pub mod train;
+pub mod watch;

@@ -104,6 +104,8 @@ enum Command {
     Experiment(coordinator::experiment::ExperimentArgs),
     /// Draw an episode of a saved policy: a strip of frames (.png) or an animation (.gif).
     Render(coordinator::render::RenderArgs),
+    /// Watch a running swarm's robot in the terminal, live (from another terminal).
+    Watch(coordinator::watch::WatchArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -178,5 +180,6 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Experiment(args) => coordinator::experiment::run(args),
         Command::Render(args) => coordinator::render::run(args),
+        Command::Watch(args) => coordinator::watch::run(args),
     }
 }

@@ -505,3 +505,64 @@ fn an_independent_learner_is_restarted_from_its_checkpoint_reproducibly() {
         .expect("module 1's policy");
     assert!(p.params.iter().any(|&v| v != 0.0));
 }
+
+/// `coordinator watch DIR` draws a running swarm's robot from the world's state
+/// broadcast, and leaves when asked; the swarm is not disturbed (it stops cleanly on
+/// Ctrl-C afterwards and nothing is left).
+#[test]
+fn a_running_swarm_can_be_watched_live() {
+    let s = Scratch::new("watch");
+    let run_id = unique("watch");
+    let out = s.join("out");
+    let o = out.display().to_string();
+    let mut child = std::process::Command::new(integration_tests::bin("coordinator"))
+        .args([
+            "swarm",
+            "--modules",
+            "4",
+            "--episodes",
+            "100000",
+            "--steps",
+            "20",
+            "--out",
+            &o,
+            "--run-id",
+            &run_id,
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start coordinator");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    while !out.join("run-id").exists() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the swarm did not start"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    // The run id is written before the processes start; give them a moment to register.
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let w = run("coordinator", &["watch", &o, "--frames", "3", "--plain"]).ok();
+    let text = w.stdout();
+    let headers: Vec<&str> = text.lines().filter(|l| l.starts_with("episode ")).collect();
+    assert_eq!(headers.len(), 3, "{text}");
+    assert!(headers.iter().all(|h| h.contains(" 4 modules ")), "{text}");
+    assert_eq!(
+        text.matches('#').count(),
+        12,
+        "4 modules in each of 3 frames\n{text}"
+    );
+    let st = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(st.success());
+    let r = child.wait().expect("wait");
+    assert!(!r.success(), "an interrupted run exits 1");
+    assert_nothing_left(&run_id);
+    // Nothing runs there now: watching says so.
+    run("coordinator", &["watch", &o])
+        .fails()
+        .stderr_has("no swarm is running");
+}

@@ -50,13 +50,16 @@ pub struct ServeArgs {
     pub turn_timeout_ms: u64,
 }
 
-/// A lattice snapshot as published to observers (bincode): episode, step, positions.
+/// A lattice snapshot as published to observers (bincode): episode, step (rounds done),
+/// positions, and the sum of the modules' x at the episode's start (so the reward so far
+/// is `(sum of x now - start_sum_x) / modules`).
 #[derive(serde::Serialize, serde::Deserialize, Debug, Clone, PartialEq)]
 pub struct StateFrame {
     pub episode: u32,
     pub step: u32,
     pub modules: Vec<(i32, i32)>,
     pub obstacles: Vec<(i32, i32)>,
+    pub start_sum_x: i64,
 }
 
 struct World {
@@ -234,6 +237,7 @@ impl World {
                 .iter()
                 .map(|p| (p.x, p.y))
                 .collect(),
+            start_sum_x: self.initial.sum_x(),
         };
         if let Ok(bytes) = bincode::serde::encode_to_vec(&frame, bincode::config::standard()) {
             if let Err(e) = self.t.publish_state(&bytes) {

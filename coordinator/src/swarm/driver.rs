@@ -1102,6 +1102,14 @@ pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<S
         .clone()
         .unwrap_or_else(|| shared::transport::unique_run_id("swarm"));
     let layout: SwarmLayout = shared::messages::layout_for(&run_id, n, cfg);
+    dir.write(crate::watch::RUN_ID_FILE, format!("{run_id}\n").as_bytes())?;
+    let me = std::env::current_exe()
+        .map(|p| p.display().to_string())
+        .unwrap_or_else(|_| "coordinator".into());
+    eprintln!(
+        "swarm run id {run_id}; watch it live from another terminal: {me} watch {}",
+        dir.dir.display()
+    );
     // Stale resources of a crashed earlier run under this id go first.
     match ipc::cleanup_dead_nodes(&layout) {
         Ok(r) => tracing::debug!(?r, "dead nodes cleaned up"),
