@@ -48,6 +48,9 @@ pub struct Checkpoint {
     /// Modules that are passive blocks (their agent failed and was not restarted): a
     /// resumed swarm keeps them so. (Format version 2; version 1 had none.)
     pub inert: Vec<u32>,
+    /// Swarm: restarts so far, by module (a resumed run goes on with the budget left).
+    /// Empty for the engine. (Format version 2.)
+    pub restarts: Vec<u32>,
 }
 
 /// A checkpoint of format version 1 (before `inert`), still read.
@@ -71,6 +74,7 @@ impl From<CheckpointV1> for Checkpoint {
             world_rng: c.world_rng,
             curve: c.curve,
             inert: Vec::new(),
+            restarts: Vec::new(),
         }
     }
 }
@@ -290,6 +294,7 @@ mod tests {
                 })
                 .collect(),
             inert: vec![2],
+            restarts: vec![0, 1, 0],
         }
     }
 
@@ -321,6 +326,7 @@ mod tests {
             back,
             Checkpoint {
                 inert: Vec::new(),
+                restarts: Vec::new(),
                 ..c
             }
         );

@@ -227,6 +227,7 @@ pub fn engine_checkpoint(
         world_rng,
         curve: checkpoint::rows_of(rows, events),
         inert: Vec::new(),
+        restarts: Vec::new(),
     }
 }
 

@@ -699,6 +699,17 @@ fn a_flooding_agent_is_refused_and_the_curve_is_unchanged() {
         "{world}"
     );
     assert!(world.contains("requests refused over the run"), "{world}");
+    // 200 frames after each of agent 1's 20 x 20 actions, every one refused, and the
+    // coordinator says so at the end (as of the last episode's end: the flood after the
+    // very last action may come later).
+    let err = r.stderr();
+    let told: u64 = err
+        .split("the world-server refused ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no refusal count in the coordinator's output\n{err}"));
+    assert!((79_800..=80_000).contains(&told), "{told}\n{err}");
 }
 
 #[test]

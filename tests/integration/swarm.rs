@@ -491,6 +491,10 @@ fn an_independent_learner_is_restarted_from_its_checkpoint_reproducibly() {
     );
     assert_eq!(a.lines().count(), 41);
     assert_eq!(go("b", "10"), a, "the run with a restart repeats exactly");
+    // The final checkpoint counts the restart (a resumed run goes on with the budget left).
+    let ck = coordinator::checkpoint::Checkpoint::load(&s.join("a/checkpoint.bin"))
+        .expect("the final checkpoint");
+    assert_eq!(ck.restarts, vec![0, 1, 0, 0]);
     // Without a checkpoint before the crash the new agent starts from the initial table:
     // the same first 16 episodes, then another curve.
     let c = go("c", "0");

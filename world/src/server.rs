@@ -295,6 +295,7 @@ impl World {
             moves,
             failed,
             requests,
+            refused: self.refused,
         })
     }
 
@@ -472,6 +473,7 @@ impl World {
             moves,
             failed,
             requests,
+            refused: self.refused,
         })
     }
 

@@ -124,8 +124,10 @@ struct Driver {
     restarts: Vec<u32>,
     /// What happened in the current episode (the `event` column).
     events: Vec<String>,
-    /// Control messages refused (undecodable).
+    /// Control messages refused (undecodable, or in another process's name).
     refused: u64,
+    /// Requests the world-server refused so far (its last `EpisodeDone`).
+    world_refused: u64,
     spawn: Option<SpawnSpec>,
     /// The last checkpoint written or resumed from.
     last_checkpoint: Option<Checkpoint>,
@@ -538,7 +540,9 @@ impl Driver {
                     moves,
                     failed,
                     requests,
+                    refused,
                 }) => {
+                    self.world_refused = refused;
                     break (
                         episode,
                         modules,
@@ -547,7 +551,7 @@ impl Driver {
                         moves,
                         failed,
                         requests,
-                    )
+                    );
                 }
                 Up::Died(i, why) => self.on_death(i, &why)?,
                 Up::World(WorldToCoordinator::AgentSilent { module, episode }) => {
@@ -703,6 +707,7 @@ impl Driver {
             world_rng,
             curve: checkpoint::rows_of(rows, events),
             inert,
+            restarts: self.restarts[..self.n as usize].to_vec(),
         };
         Ok(Some(ck))
     }
@@ -1145,6 +1150,7 @@ pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<S
         restarts: vec![0; n as usize],
         events: Vec::new(),
         refused: 0,
+        world_refused: 0,
         spawn: None,
         last_checkpoint: None,
     };
@@ -1162,10 +1168,20 @@ pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<S
     let _ = d.to_world(&CoordinatorToWorld::Shutdown);
     let _ = d.to_agents(&CoordinatorToAgent::Shutdown);
     let Driver {
-        t, sup, refused, ..
+        t,
+        sup,
+        refused,
+        world_refused,
+        ..
     } = d;
     if refused > 0 {
-        tracing::warn!(refused, "undecodable control messages were refused");
+        eprintln!("coordinator: refused {refused} control messages (undecodable, or in another process's name)");
+    }
+    if world_refused > 0 {
+        eprintln!(
+            "coordinator: the world-server refused {world_refused} requests over the run (see {})",
+            dir.path("logs/world.log").display()
+        );
     }
     sup.finish(Duration::from_secs(5));
     drop(t);
@@ -1259,6 +1275,9 @@ fn drive(
     // Modules inert at the checkpoint stay so (no agent, no restart), unless a new
     // IGAPS stage begins (every module of a stage gets an agent).
     if let Some(ck) = resumed.as_ref().filter(|_| !boundary) {
+        for (i, &k) in ck.restarts.iter().enumerate().take(d.n as usize) {
+            d.restarts[i] = k;
+        }
         for &i in &ck.inert {
             if i < d.n {
                 d.dead[i as usize] = true;

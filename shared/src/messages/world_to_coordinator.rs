@@ -15,6 +15,9 @@ pub enum WorldToCoordinator {
         moves: u64,
         failed: u64,
         requests: u64,
+        /// Requests and messages the world refused so far in the run (wrong sender,
+        /// wrong turn, out of range, undecodable).
+        refused: u64,
     },
     /// The world-server refused something (a bad request from an agent) or failed.
     Problem { message: String },
