@@ -3,37 +3,11 @@
 //! real signals; each test in its own iceoryx2 namespace.
 
 use crate::swarm::{assert_nothing_left, processes_with};
-use integration_tests::{bin, run, unique, Scratch};
-use std::process::{Child, Command, Stdio};
+use integration_tests::{run, signal, start, unique, wait_for, Scratch};
 use std::time::{Duration, Instant};
 
-fn start(args: &[&str]) -> Child {
-    Command::new(bin("coordinator"))
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start coordinator")
-}
-
-fn wait_for(what: &str, secs: u64, mut ok: impl FnMut() -> bool) {
-    let deadline = Instant::now() + Duration::from_secs(secs);
-    while !ok() {
-        assert!(Instant::now() < deadline, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
-
-fn signal(pid: &str, sig: &str) {
-    let st = Command::new("kill")
-        .args([sig, pid])
-        .status()
-        .expect("kill");
-    assert!(st.success(), "kill {sig} {pid}");
-}
-
 /// The pid of run `run_id`'s process whose command line contains `what`.
-fn pid_of(run_id: &str, what: &str) -> String {
+pub(crate) fn pid_of(run_id: &str, what: &str) -> String {
     let mut pid = String::new();
     wait_for(what, 30, || {
         if let Some(p) = processes_with(run_id)

@@ -1,7 +1,8 @@
 //! The distributed swarm: real `coordinator`, `world-server` and `agent` processes over
 //! iceoryx2, each test in its own namespace (run id).
 
-use integration_tests::{run, unique, Scratch};
+use crate::reliability::pid_of;
+use integration_tests::{run, signal, start, unique, wait_for, Scratch};
 use shared::transport::{ipc, SwarmLayout};
 
 /// The processes still running whose command line mentions `needle`.
@@ -127,45 +128,25 @@ fn a_killed_agent_stops_the_run_cleanly() {
     let s = Scratch::new("kill");
     let run_id = unique("kill");
     let out = s.join("out").display().to_string();
-    let child = std::process::Command::new(integration_tests::bin("coordinator"))
-        .args([
-            "swarm",
-            "--modules",
-            "4",
-            "--episodes",
-            "100000",
-            "--steps",
-            "20",
-            "--out",
-            &out,
-            "--run-id",
-            &run_id,
-            "--on-agent-failure",
-            "abort",
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("start coordinator");
+    let child = start(&[
+        "swarm",
+        "--modules",
+        "4",
+        "--episodes",
+        "100000",
+        "--steps",
+        "20",
+        "--out",
+        &out,
+        "--run-id",
+        &run_id,
+        "--on-agent-failure",
+        "abort",
+    ]);
     // Wait until the agents run, then kill one with SIGKILL.
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
-    let victim = loop {
-        let agents: Vec<String> = processes_with(&run_id)
-            .into_iter()
-            .filter(|p| p.contains("--module 2"))
-            .collect();
-        if let Some(p) = agents.first() {
-            break p.split(':').next().expect("pid").to_string();
-        }
-        assert!(std::time::Instant::now() < deadline, "agents never started");
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    };
+    let victim = pid_of(&run_id, "--module 2");
     std::thread::sleep(std::time::Duration::from_millis(300));
-    let status = std::process::Command::new("kill")
-        .args(["-9", &victim])
-        .status()
-        .expect("kill");
-    assert!(status.success());
+    signal(&victim, "-9");
     let out = child.wait_with_output().expect("coordinator ends");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -324,46 +305,25 @@ fn a_stopped_agent_is_found_by_heartbeats() {
     let cfg = s.join("slow.toml");
     std::fs::write(&cfg, toml.replace("period = 1.0", "period = 100.0")).expect("write");
     let out = s.join("out").display().to_string();
-    let child = std::process::Command::new(integration_tests::bin("coordinator"))
-        .args([
-            "swarm",
-            "--config",
-            &cfg.display().to_string(),
-            "--out",
-            &out,
-            "--run-id",
-            &run_id,
-            "--on-agent-failure",
-            "abort",
-            "--agent-timeout-ms",
-            "1000",
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("start coordinator");
+    let cfg = cfg.display().to_string();
+    let child = start(&[
+        "swarm",
+        "--config",
+        &cfg,
+        "--out",
+        &out,
+        "--run-id",
+        &run_id,
+        "--on-agent-failure",
+        "abort",
+        "--agent-timeout-ms",
+        "1000",
+    ]);
     // Wait until agent 2 runs, then stop it a little into the first episode.
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
-    let pid = loop {
-        if let Some(p) = processes_with(&run_id)
-            .into_iter()
-            .find(|p| p.contains("agent") && p.contains("--module 2"))
-        {
-            break p.split(':').next().unwrap_or_default().to_string();
-        }
-        assert!(
-            std::time::Instant::now() < deadline,
-            "agent 2 never started"
-        );
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    };
+    let pid = pid_of(&run_id, "--module 2");
     std::thread::sleep(std::time::Duration::from_millis(800));
     let stopped = std::time::Instant::now();
-    let st = std::process::Command::new("kill")
-        .args(["-STOP", &pid])
-        .status()
-        .expect("kill");
-    assert!(st.success());
+    signal(&pid, "-STOP");
     let r = child.wait_with_output().expect("wait");
     let took = stopped.elapsed();
     let err = String::from_utf8_lossy(&r.stderr);
@@ -519,32 +479,20 @@ fn a_running_swarm_can_be_watched_live() {
     let run_id = unique("watch");
     let out = s.join("out");
     let o = out.display().to_string();
-    let mut child = std::process::Command::new(integration_tests::bin("coordinator"))
-        .args([
-            "swarm",
-            "--modules",
-            "4",
-            "--episodes",
-            "100000",
-            "--steps",
-            "20",
-            "--out",
-            &o,
-            "--run-id",
-            &run_id,
-        ])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("start coordinator");
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
-    while !out.join("run-id").exists() {
-        assert!(
-            std::time::Instant::now() < deadline,
-            "the swarm did not start"
-        );
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    let mut child = start(&[
+        "swarm",
+        "--modules",
+        "4",
+        "--episodes",
+        "100000",
+        "--steps",
+        "20",
+        "--out",
+        &o,
+        "--run-id",
+        &run_id,
+    ]);
+    wait_for("the run id", 30, || out.join("run-id").exists());
     // The run id is written before the processes start; give them a moment to register.
     std::thread::sleep(std::time::Duration::from_millis(500));
     let w = run("coordinator", &["watch", &o, "--frames", "3", "--plain"]).ok();
@@ -557,11 +505,7 @@ fn a_running_swarm_can_be_watched_live() {
         12,
         "4 modules in each of 3 frames\n{text}"
     );
-    let st = std::process::Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .expect("kill");
-    assert!(st.success());
+    signal(&child.id().to_string(), "-INT");
     let r = child.wait().expect("wait");
     assert!(!r.success(), "an interrupted run exits 1");
     assert_nothing_left(&run_id);

@@ -2,8 +2,9 @@
 //! failure output, scratch directories and unique iceoryx2 namespaces.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
 
 /// The directory holding the workspace's binaries (`target/<profile>`): the test
 /// executable lives in `target/<profile>/deps`, and `cargo test --workspace` builds every
@@ -156,4 +157,33 @@ pub fn run_cmd(cmd: &mut Command) -> Run {
         .output()
         .unwrap_or_else(|e| panic!("cannot start {desc}: {e}"));
     Run { cmd: desc, out }
+}
+
+/// Starts `coordinator` with `args` in the background, its output piped (for
+/// `wait_with_output`).
+pub fn start(args: &[&str]) -> Child {
+    Command::new(bin("coordinator"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start coordinator")
+}
+
+/// Polls `ok` every 10 ms; panics naming `what` after `secs` seconds.
+pub fn wait_for(what: &str, secs: u64, mut ok: impl FnMut() -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(secs);
+    while !ok() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Sends signal `sig` (e.g. `-9`, `-INT`, `-STOP`) to process `pid`.
+pub fn signal(pid: &str, sig: &str) {
+    let st = Command::new("kill")
+        .args([sig, pid])
+        .status()
+        .expect("kill");
+    assert!(st.success(), "kill {sig} {pid}");
 }
