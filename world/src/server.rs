@@ -364,26 +364,16 @@ impl World {
                 Incoming::Hot(f) => f,
                 Incoming::Ctrl(_) if !self.sent_by_the_coordinator() => continue,
                 Incoming::Ctrl(bytes) => {
-                    match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
-                        Ok(CoordinatorToWorld::Shutdown) => {
-                            bail!("shut down by the coordinator mid-episode")
+                    if let Some(module) = self.control_mid_episode(&bytes)? {
+                        if !finished[module as usize] {
+                            tracing::warn!(
+                                module,
+                                episode,
+                                taken = taken[module as usize],
+                                "module made inert mid-episode; its remaining actions are not taken"
+                            );
+                            finished[module as usize] = true;
                         }
-                        Ok(CoordinatorToWorld::SetInert { module, inert })
-                            if (module as usize) < self.inert.len() =>
-                        {
-                            self.inert[module as usize] = inert;
-                            if inert && !finished[module as usize] {
-                                tracing::warn!(
-                                    module,
-                                    episode,
-                                    taken = taken[module as usize],
-                                    "module made inert mid-episode; its remaining actions are not taken"
-                                );
-                                finished[module as usize] = true;
-                            }
-                        }
-                        Ok(other) => tracing::warn!(?other, "control message mid-episode ignored"),
-                        Err(e) => bail!("bad control message from the coordinator: {e}"),
                     }
                     continue;
                 }
@@ -735,24 +725,32 @@ impl World {
             },
             Incoming::Ctrl(_) if !self.sent_by_the_coordinator() => {}
             Incoming::Ctrl(bytes) => {
-                match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes) {
-                    Ok(CoordinatorToWorld::Shutdown) => {
-                        bail!("shut down by the coordinator mid-episode")
-                    }
-                    Ok(CoordinatorToWorld::SetInert { module, inert })
-                        if (module as usize) < self.inert.len() =>
-                    {
-                        self.inert[module as usize] = inert;
-                        if inert && module == id {
-                            bail!(InertNow);
-                        }
-                    }
-                    Ok(other) => tracing::warn!(?other, "control message mid-episode ignored"),
-                    Err(e) => bail!("bad control message from the coordinator: {e}"),
+                if self.control_mid_episode(&bytes)? == Some(id) {
+                    bail!(InertNow);
                 }
             }
         }
         Ok(None)
+    }
+
+    /// A control message from the coordinator mid-episode: `Shutdown` stops the world;
+    /// `SetInert` takes effect at once (returns the module made inert); the rest waits
+    /// for no one and is ignored.
+    fn control_mid_episode(&mut self, bytes: &[u8]) -> Result<Option<u32>> {
+        match decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, bytes) {
+            Ok(CoordinatorToWorld::Shutdown) => bail!("shut down by the coordinator mid-episode"),
+            Ok(CoordinatorToWorld::SetInert { module, inert })
+                if (module as usize) < self.inert.len() =>
+            {
+                self.inert[module as usize] = inert;
+                Ok(inert.then_some(module))
+            }
+            Ok(other) => {
+                tracing::warn!(?other, "control message mid-episode ignored");
+                Ok(None)
+            }
+            Err(e) => bail!("bad control message from the coordinator: {e}"),
+        }
     }
 }
 
