@@ -644,30 +644,36 @@ fn run_async_episode(
 }
 
 /// Waits `how_long` on the module's own clock, answering heartbeats meanwhile (nothing
-/// else is due to arrive: the world answers only requests).
+/// else is due to arrive: the world answers only requests). Sleeps in slices of at most
+/// 100 ms with a non-blocking look at the inbox before each: a timed wait on the inbox
+/// overshoots short waits by several milliseconds, a sleep does not.
 fn nap(t: &mut IpcTransport, me: u32, how_long: Duration) -> Result<()> {
     let until = Instant::now() + how_long;
     loop {
+        while let Some(msg) = t.try_recv()? {
+            match msg {
+                Incoming::Ctrl(bytes) => {
+                    match decode::<CoordinatorToAgent>(Direction::CoordinatorToAgent, &bytes) {
+                        Ok(CoordinatorToAgent::Ping { nonce }) => pong(t, me, nonce)?,
+                        Ok(CoordinatorToAgent::Shutdown) => bail!("shut down mid-episode"),
+                        Ok(other) => tracing::warn!(
+                            module = me,
+                            ?other,
+                            "control message mid-episode ignored"
+                        ),
+                        Err(e) => bail!("bad control message from the coordinator: {e}"),
+                    }
+                }
+                Incoming::Hot(f) => {
+                    tracing::warn!(module = me, ?f, "frame while waiting on my clock; ignored")
+                }
+            }
+        }
         let left = until.saturating_duration_since(Instant::now());
         if left.is_zero() {
             return Ok(());
         }
-        match t.recv(left)? {
-            None => return Ok(()),
-            Some(Incoming::Ctrl(bytes)) => {
-                match decode::<CoordinatorToAgent>(Direction::CoordinatorToAgent, &bytes) {
-                    Ok(CoordinatorToAgent::Ping { nonce }) => pong(t, me, nonce)?,
-                    Ok(CoordinatorToAgent::Shutdown) => bail!("shut down mid-episode"),
-                    Ok(other) => {
-                        tracing::warn!(module = me, ?other, "control message mid-episode ignored")
-                    }
-                    Err(e) => bail!("bad control message from the coordinator: {e}"),
-                }
-            }
-            Some(Incoming::Hot(f)) => {
-                tracing::warn!(module = me, ?f, "frame while waiting on my clock; ignored")
-            }
-        }
+        std::thread::sleep(left.min(Duration::from_millis(100)));
     }
 }
 
