@@ -30,6 +30,10 @@ pub struct WatchArgs {
     /// Print each frame below the previous one instead of redrawing in place.
     #[arg(long)]
     pub plain: bool,
+    /// How long to wait for the swarm to come up (seconds), e.g. when started right
+    /// after it.
+    #[arg(long, default_value_t = 10.0)]
+    pub wait: f64,
 }
 
 /// A frame as text: a header line, then the lattice rows from the top (`#` module, `X`
@@ -100,6 +104,10 @@ pub fn run(args: WatchArgs) -> Result<()> {
         .to_string();
     let modules = world::format::initial_lattice(&cfg.robot)?.module_count() as u32;
     let layout = shared::messages::layout_for(&run_id, modules, &cfg);
+    let deadline = Instant::now() + Duration::from_secs_f64(args.wait.max(0.0));
+    while !coordinator_alive(&layout)? && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(200));
+    }
     if !coordinator_alive(&layout)? {
         bail!(
             "no swarm is running in {} (run id {run_id}): start one with coordinator swarm --out {}",

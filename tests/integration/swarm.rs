@@ -493,8 +493,7 @@ fn a_running_swarm_can_be_watched_live() {
         &run_id,
     ]);
     wait_for("the run id", 30, || out.join("run-id").exists());
-    // The run id is written before the processes start; give them a moment to register.
-    std::thread::sleep(std::time::Duration::from_millis(500));
+    // The run id is written before the processes start: `watch` waits for the swarm.
     let w = run("coordinator", &["watch", &o, "--frames", "3", "--plain"]).ok();
     let text = w.stdout();
     let headers: Vec<&str> = text.lines().filter(|l| l.starts_with("episode ")).collect();
@@ -510,7 +509,7 @@ fn a_running_swarm_can_be_watched_live() {
     assert!(!r.success(), "an interrupted run exits 1");
     assert_nothing_left(&run_id);
     // Nothing runs there now: watching says so.
-    run("coordinator", &["watch", &o])
+    run("coordinator", &["watch", &o, "--wait", "0"])
         .fails()
         .stderr_has("no swarm is running");
 }
