@@ -175,3 +175,35 @@ fn an_igaps_train_run_stopped_and_resumed_equals_the_whole_run() {
     assert_eq!(read(&cut, "curve.csv"), want.0);
     assert_eq!(read(&cut, "stages.csv"), want.1);
 }
+
+#[test]
+fn an_igaps_swarm_on_a_terrain_equals_the_engine() {
+    // Stage robots are connected parts of the target on the same obstacles: the world
+    // takes each one's modules and obstacles from the `Stage` message.
+    let terrain = integration_tests::repo_root().join("world/terrains/steps.txt");
+    let t = terrain.display().to_string();
+    let args = [
+        "--algorithm",
+        "igaps",
+        "--lattice",
+        &t,
+        "--episodes",
+        "60",
+        "--steps",
+        "15",
+        "--seed",
+        "2",
+    ];
+    let s = Scratch::new("igaps-terrain");
+    let want = engine(&s.join("engine"), &args);
+    let run_id = unique("igaps-terrain");
+    let out = s.join("swarm").display().to_string();
+    run(
+        "coordinator",
+        &[&["swarm", "--out", &out, "--run-id", &run_id][..], &args].concat(),
+    )
+    .ok();
+    assert_eq!(read(&s.join("swarm"), "curve.csv"), want.0);
+    assert_eq!(read(&s.join("swarm"), "stages.csv"), want.1);
+    assert_nothing_left(&run_id);
+}
