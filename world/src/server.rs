@@ -8,7 +8,7 @@ use shared::config::RunConfig;
 use shared::messages::agent_to_world::AgentToWorld;
 use shared::messages::coordinator_to_world::CoordinatorToWorld;
 use shared::messages::world_to_agent::WorldToAgent;
-use shared::messages::world_to_coordinator::WorldToCoordinator;
+use shared::messages::world_to_coordinator::{EpisodeDone, WorldToCoordinator};
 use shared::messages::{decode, encode, Direction};
 use shared::rng::{self, Pcg64Mcg, Stream};
 use shared::transport::{
@@ -161,7 +161,10 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
                         w.summarize_refusals(Some(episode));
                         w.t.send_ctrl(
                             Peer::Coordinator,
-                            &encode(Direction::WorldToCoordinator, &done),
+                            &encode(
+                                Direction::WorldToCoordinator,
+                                &WorldToCoordinator::EpisodeDone(done),
+                            ),
                         )?;
                     }
                     Ok(CoordinatorToWorld::Shutdown) => {
@@ -211,6 +214,29 @@ impl World {
         self.refused_now = 0;
     }
 
+    /// The report of episode `episode`, which began with `start` as the sum of the
+    /// modules' x; fails if the robot did not stay whole.
+    fn episode_done(
+        &self,
+        episode: u32,
+        start: i64,
+        moves: u64,
+        failed: u64,
+        requests: u64,
+    ) -> Result<EpisodeDone> {
+        self.check_whole(episode)?;
+        Ok(EpisodeDone {
+            episode,
+            modules: self.lattice.module_count() as u32,
+            sum_x_start: start,
+            sum_x_end: self.lattice.sum_x(),
+            moves,
+            failed,
+            requests,
+            refused: self.refused,
+        })
+    }
+
     /// The invariant every episode must keep: one face-connected robot, no module lost.
     fn check_whole(&self, episode: u32) -> Result<()> {
         if self.lattice.module_count() != self.initial.module_count()
@@ -248,7 +274,7 @@ impl World {
 
     /// One synchronous episode: T rounds, each in a fresh random order, each module
     /// observing just before its own turn (exactly the engine's `run_sync`).
-    fn run_sync(&mut self, episode: u32, beta: f64) -> Result<WorldToCoordinator> {
+    fn run_sync(&mut self, episode: u32, beta: f64) -> Result<EpisodeDone> {
         self.lattice.clone_from(&self.initial);
         let start = self.lattice.sum_x();
         let n = self.lattice.module_count() as u32;
@@ -286,17 +312,7 @@ impl World {
             }
             self.publish(episode, step);
         }
-        self.check_whole(episode)?;
-        Ok(WorldToCoordinator::EpisodeDone {
-            episode,
-            modules: n,
-            sum_x_start: start,
-            sum_x_end: self.lattice.sum_x(),
-            moves,
-            failed,
-            requests,
-            refused: self.refused,
-        })
+        self.episode_done(episode, start, moves, failed, requests)
     }
 
     /// One asynchronous episode: every agent acts on its own clock; each request is
@@ -310,7 +326,7 @@ impl World {
     /// timeout while it still owes actions is reported (`AgentSilent`) and made inert, as
     /// in the synchronous episode, if the coordinator is there to hear it; else the
     /// episode fails.
-    fn run_async(&mut self, episode: u32, beta: f64) -> Result<WorldToCoordinator> {
+    fn run_async(&mut self, episode: u32, beta: f64) -> Result<EpisodeDone> {
         self.lattice.clone_from(&self.initial);
         let start = self.lattice.sum_x();
         let n = self.lattice.module_count() as u32;
@@ -454,17 +470,7 @@ impl World {
                 }
             }
         }
-        self.check_whole(episode)?;
-        Ok(WorldToCoordinator::EpisodeDone {
-            episode,
-            modules: n,
-            sum_x_start: start,
-            sum_x_end: self.lattice.sum_x(),
-            moves,
-            failed,
-            requests,
-            refused: self.refused,
-        })
+        self.episode_done(episode, start, moves, failed, requests)
     }
 
     /// Asynchronous episodes: every module that still owes actions and made no request

@@ -530,29 +530,9 @@ impl Driver {
             modules: self.n,
             beta,
         })?;
-        let (episode, modules, sum_x_start, sum_x_end, moves, failed, requests) = loop {
+        let done = loop {
             match self.next("the world to finish the episode")? {
-                Up::World(WorldToCoordinator::EpisodeDone {
-                    episode,
-                    modules,
-                    sum_x_start,
-                    sum_x_end,
-                    moves,
-                    failed,
-                    requests,
-                    refused,
-                }) => {
-                    self.world_refused = refused;
-                    break (
-                        episode,
-                        modules,
-                        sum_x_start,
-                        sum_x_end,
-                        moves,
-                        failed,
-                        requests,
-                    );
-                }
+                Up::World(WorldToCoordinator::EpisodeDone(done)) => break done,
                 Up::Died(i, why) => self.on_death(i, &why)?,
                 Up::World(WorldToCoordinator::AgentSilent { module, episode }) => {
                     self.silent(module, episode)?
@@ -567,17 +547,22 @@ impl Driver {
                 Up::Agent(m) => bail!("unexpected message from an agent mid-episode: {m:?}"),
             }
         };
-        if episode != e {
-            bail!("the world-server finished episode {episode}, expected {e}");
+        self.world_refused = done.refused;
+        if done.episode != e {
+            bail!(
+                "the world-server finished episode {}, expected {e}",
+                done.episode
+            );
         }
         let living = u64::from(self.n) - dead_before;
-        if self.events.is_empty() && requests != living * u64::from(cfg.steps) {
+        if self.events.is_empty() && done.requests != living * u64::from(cfg.steps) {
             bail!(
-                "episode {e}: the world answered {requests} action requests, expected {living} x {}",
+                "episode {e}: the world answered {} action requests, expected {living} x {}",
+                done.requests,
                 cfg.steps
             );
         }
-        let reward = (sum_x_end - sum_x_start) as f64 / f64::from(modules);
+        let reward = done.reward();
         self.to_agents(&CoordinatorToAgent::EpisodeEnd { episode: e, reward })?;
         if cfg.learning == Learning::Pooled {
             let parts = self.collect("the agents' counters", |m| match m {
@@ -609,19 +594,22 @@ impl Driver {
         let agents_moved: u64 = got.iter().map(|g| g.1).sum();
         if cfg.execution == shared::config::Execution::Async
             && self.events.is_empty()
-            && agents_moved != moves
+            && agents_moved != done.moves
         {
-            bail!("episode {e}: the world applied {moves} moves, the agents were told of {agents_moved}");
+            bail!(
+                "episode {e}: the world applied {} moves, the agents were told of {agents_moved}",
+                done.moves
+            );
         }
         if cfg.learning == Learning::Pooled && got.windows(2).any(|w| w[0].0 != w[1].0) {
             bail!("pooled learners diverged after episode {e}: their parameters differ");
         }
         Ok(EpisodeResult {
             episode: e,
-            modules,
+            modules: done.modules,
             reward,
-            moves,
-            failed,
+            moves: done.moves,
+            failed: done.failed,
         })
     }
 

@@ -2,23 +2,38 @@
 
 use serde::{Deserialize, Serialize};
 
+/// What an episode did, as the world-server saw it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeDone {
+    pub episode: u32,
+    pub modules: u32,
+    pub sum_x_start: i64,
+    pub sum_x_end: i64,
+    /// Actions that moved a module.
+    pub moves: u64,
+    /// Move actions that failed.
+    pub failed: u64,
+    /// Action requests answered.
+    pub requests: u64,
+    /// Requests and messages the world refused so far in the run (wrong sender, wrong
+    /// turn, out of range, undecodable).
+    pub refused: u64,
+}
+
+impl EpisodeDone {
+    /// The episode's reward: the eastward displacement of the centre of mass,
+    /// `(sum_x_end - sum_x_start) / modules`.
+    pub fn reward(&self) -> f64 {
+        (self.sum_x_end - self.sum_x_start) as f64 / f64::from(self.modules)
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum WorldToCoordinator {
     /// The world-server is up.
     Hello { pid: u32, modules: u32 },
-    /// An episode ended; the reward is `(sum_x_end - sum_x_start) / modules`.
-    EpisodeDone {
-        episode: u32,
-        modules: u32,
-        sum_x_start: i64,
-        sum_x_end: i64,
-        moves: u64,
-        failed: u64,
-        requests: u64,
-        /// Requests and messages the world refused so far in the run (wrong sender,
-        /// wrong turn, out of range, undecodable).
-        refused: u64,
-    },
+    /// An episode ended.
+    EpisodeDone(EpisodeDone),
     /// The world-server refused something (a bad request from an agent) or failed.
     Problem { message: String },
     /// My random generator's state (answer to `DumpRng` and `RestoreRng`).
