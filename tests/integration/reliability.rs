@@ -110,26 +110,24 @@ fn train_stopped_with_ctrl_c_checkpoints_and_resumes_exactly() {
     assert_eq!(curve(&whole), curve(&cut));
 }
 
-#[test]
-fn swarm_coordinator_killed_with_sigkill_resumes_to_the_engine_curve() {
-    let s = Scratch::new("rel-swarm");
-    let run_id = unique("relsw");
+/// Trains `run_args` in-process into `engine/`, runs them as a swarm into `cut/` with a
+/// checkpoint every `every` episodes, SIGKILLs the coordinator `after` its first
+/// checkpoint, waits for the orphaned world-server and agents to leave on their own,
+/// resumes, and checks the resumed curve equals the engine's and nothing is left.
+fn kill_the_coordinator_and_resume(
+    tag: &str,
+    run_args: &[&str],
+    every: &str,
+    after: Duration,
+) -> Scratch {
+    let s = Scratch::new(tag);
+    let run_id = unique(tag);
     let engine = s.join("engine");
     let cut = s.join("cut");
     let (e, c) = (engine.display().to_string(), cut.display().to_string());
-    let run_args = [
-        "--modules",
-        "4",
-        "--episodes",
-        "400",
-        "--steps",
-        "20",
-        "--seed",
-        "3",
-    ];
     run(
         "coordinator",
-        &[&["train", "--out", &e][..], &run_args].concat(),
+        &[&["train", "--out", &e][..], run_args].concat(),
     )
     .ok();
     let mut child = start(
@@ -141,16 +139,16 @@ fn swarm_coordinator_killed_with_sigkill_resumes_to_the_engine_curve() {
                 "--run-id",
                 &run_id,
                 "--checkpoint-every",
-                "25",
+                every,
             ][..],
-            &run_args,
+            run_args,
         ]
         .concat(),
     );
     wait_for("a swarm checkpoint", 60, || {
         cut.join("checkpoint.bin").exists()
     });
-    std::thread::sleep(Duration::from_millis(150));
+    std::thread::sleep(after);
     child.kill().expect("SIGKILL the coordinator");
     child.wait().expect("wait");
     // The orphans notice and leave on their own.
@@ -169,6 +167,22 @@ fn swarm_coordinator_killed_with_sigkill_resumes_to_the_engine_curve() {
     .ok();
     assert_eq!(curve(&engine), curve(&cut), "resumed swarm = engine");
     assert_nothing_left(&run_id);
+    s
+}
+
+#[test]
+fn swarm_coordinator_killed_with_sigkill_resumes_to_the_engine_curve() {
+    let run_args = [
+        "--modules",
+        "4",
+        "--episodes",
+        "400",
+        "--steps",
+        "20",
+        "--seed",
+        "3",
+    ];
+    kill_the_coordinator_and_resume("relsw", &run_args, "25", Duration::from_millis(150));
 }
 
 /// A swarm run in which `victim` is SIGKILLed mid-run; returns (curve, stderr, latency).
@@ -491,11 +505,6 @@ fn an_agent_of_another_protocol_version_is_refused_at_registration() {
 
 #[test]
 fn an_independent_swarm_resumed_after_sigkill_equals_the_engine() {
-    let s = Scratch::new("rel-indep");
-    let run_id = unique("relind");
-    let engine = s.join("engine");
-    let cut = s.join("cut");
-    let (e, c) = (engine.display().to_string(), cut.display().to_string());
     let run_args = [
         "--modules",
         "4",
@@ -508,40 +517,8 @@ fn an_independent_swarm_resumed_after_sigkill_equals_the_engine() {
         "--learning",
         "independent",
     ];
-    run(
-        "coordinator",
-        &[&["train", "--out", &e][..], &run_args].concat(),
-    )
-    .ok();
-    let mut child = start(
-        &[
-            &[
-                "swarm",
-                "--out",
-                &c,
-                "--run-id",
-                &run_id,
-                "--checkpoint-every",
-                "20",
-            ][..],
-            &run_args,
-        ]
-        .concat(),
-    );
-    wait_for("a swarm checkpoint", 60, || {
-        cut.join("checkpoint.bin").exists()
-    });
-    child.kill().expect("SIGKILL the coordinator");
-    child.wait().expect("wait");
-    wait_for("the orphaned processes to exit", 20, || {
-        processes_with(&run_id).is_empty()
-    });
-    run(
-        "coordinator",
-        &["swarm", "--resume", &c, "--run-id", &run_id],
-    )
-    .ok();
-    assert_eq!(curve(&engine), curve(&cut));
+    let s = kill_the_coordinator_and_resume("relind", &run_args, "20", Duration::ZERO);
+    let (engine, cut) = (s.join("engine"), s.join("cut"));
     for id in 0..4 {
         let p = format!("policies/module-{id}.bin");
         let load = |d: &std::path::Path| {
@@ -551,7 +528,6 @@ fn an_independent_swarm_resumed_after_sigkill_equals_the_engine() {
         };
         assert_eq!(load(&engine), load(&cut), "{p}");
     }
-    assert_nothing_left(&run_id);
 }
 
 /// The asynchronous swarm with agent 1 crashing at the start of episode 12.
