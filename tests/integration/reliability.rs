@@ -322,6 +322,31 @@ fn misbehaving_with(
     (r, s)
 }
 
+/// The engine's curve of the run [`misbehaving`] makes (4 modules, 20 steps, seed 9),
+/// without the fault: what a fault the swarm refuses must leave unchanged.
+fn engine_curve_of_misbehaving(tag: &str, episodes: &str) -> String {
+    let s = Scratch::new(tag);
+    let e = s.join("engine").display().to_string();
+    run(
+        "coordinator",
+        &[
+            "train",
+            "--modules",
+            "4",
+            "--episodes",
+            episodes,
+            "--steps",
+            "20",
+            "--seed",
+            "9",
+            "--out",
+            &e,
+        ],
+    )
+    .ok();
+    curve(&s.join("engine"))
+}
+
 #[test]
 fn a_crashing_agent_is_restarted() {
     let (r, s) = misbehaving("rel-crash", "1=crash-at:15", "restart", "40");
@@ -347,26 +372,7 @@ fn a_hung_agent_is_taken_for_dead_after_the_timeout() {
 
 #[test]
 fn garbage_and_impostor_frames_are_refused_and_the_curve_is_unchanged() {
-    let s = Scratch::new("rel-garbage-ref");
-    let e = s.join("engine").display().to_string();
-    run(
-        "coordinator",
-        &[
-            "train",
-            "--modules",
-            "4",
-            "--episodes",
-            "20",
-            "--steps",
-            "20",
-            "--seed",
-            "9",
-            "--out",
-            &e,
-        ],
-    )
-    .ok();
-    let want = curve(&s.join("engine"));
+    let want = engine_curve_of_misbehaving("rel-garbage-ref", "20");
     // `claim-id-late`: agent 0 sends an action in module 3's name right after its own
     // action of the step; in the rounds where module 3's turn comes after module 0's, the
     // forged frame is already queued when the world waits for module 3. Only the sender
@@ -612,26 +618,7 @@ fn a_flooding_agent_is_refused_and_the_curve_is_unchanged() {
     // 200 bogus frames after each of agent 1's actions (stale steps, the current step in
     // other modules' names, duplicates of its own action): about 10 times the world's
     // hot-frame inbox (`hot_buffer_size(5)` = 21 frames) per turn.
-    let s = Scratch::new("rel-flood-ref");
-    let e = s.join("engine").display().to_string();
-    run(
-        "coordinator",
-        &[
-            "train",
-            "--modules",
-            "4",
-            "--episodes",
-            "20",
-            "--steps",
-            "20",
-            "--seed",
-            "9",
-            "--out",
-            &e,
-        ],
-    )
-    .ok();
-    let want = curve(&s.join("engine"));
+    let want = engine_curve_of_misbehaving("rel-flood-ref", "20");
     let t0 = Instant::now();
     let (clean, cs) = misbehaving("rel-flood-clean", "1=none", "abort", "20");
     let clean_time = t0.elapsed();
