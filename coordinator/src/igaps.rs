@@ -358,6 +358,53 @@ impl StagePlan {
             current: None,
         })
     }
+
+    /// Where a run resumes from a checkpoint taken after `rows` (see [`ResumePoint`]).
+    pub fn resume_point(&self, rows: &[EpisodeResult]) -> Result<ResumePoint, String> {
+        let pos = self.position(rows)?;
+        Ok(match pos.current {
+            Some((stage, start)) => ResumePoint {
+                boundary: stage > 0 && start as usize == rows.len(),
+                done: pos.done,
+                stage,
+                start,
+            },
+            // Every stage is over: the run goes on (and ends) in the last one.
+            None => {
+                let mut done = pos.done;
+                let start = done.pop().map_or(0, |r| r.first_episode);
+                ResumePoint {
+                    done,
+                    stage: self.stages() - 1,
+                    start,
+                    boundary: false,
+                }
+            }
+        })
+    }
+}
+
+/// Where an IGAPS run resumes from a checkpoint.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ResumePoint {
+    /// The stages finished before the one the run goes on with.
+    pub done: Vec<StageRecord>,
+    /// The stage the run goes on with, and the episode it began (or begins) at.
+    pub stage: usize,
+    pub start: u32,
+    /// The checkpoint was taken at the episode that ended the previous stage: it holds
+    /// that stage's state, and `stage` begins now from that stage's tables.
+    pub boundary: bool,
+}
+
+impl ResumePoint {
+    /// The stage whose state the checkpoint holds, and the episode it began at.
+    pub fn state_stage(&self) -> (usize, u32) {
+        match self.done.last() {
+            Some(prev) if self.boundary => (prev.stage, prev.first_episode),
+            _ => (self.stage, self.start),
+        }
+    }
 }
 
 /// Where an IGAPS run stands (see [`StagePlan::position`]).
@@ -450,30 +497,24 @@ pub fn run_igaps_from(
     let mut stages = Vec::with_capacity(plan.stages());
     let mut prev: Option<Engine> = None;
     let mut first_stage = 0;
-    let mut resumed: Option<Engine> = None;
+    // The engine of the stage under way at the checkpoint, and the episode it began at.
+    let mut resumed: Option<(Engine, usize)> = None;
     if let Some(r) = resume {
-        let pos = plan.position(&r.rows).map_err(IgapsError::Curve)?;
+        let at = plan.resume_point(&r.rows).map_err(IgapsError::Curve)?;
         rows = r.rows;
-        stages = pos.done;
-        match pos.current {
-            // At a stage boundary: the engine holds the finished stage's learners.
-            Some((k, start)) if start as usize == rows.len() => {
-                first_stage = k;
-                prev = Some(r.engine);
-            }
-            Some((k, _)) => {
-                first_stage = k;
-                resumed = Some(r.engine);
-            }
-            None => {
-                first_stage = plan.stages();
-                prev = Some(r.engine);
-            }
+        stages = at.done;
+        first_stage = at.stage;
+        if at.boundary {
+            // The engine holds the finished stage's learners: the next stage starts
+            // from their tables.
+            prev = Some(r.engine);
+        } else {
+            resumed = Some((r.engine, at.start as usize));
         }
     }
     for k in first_stage..plan.stages() {
         let (mut engine, start) = match resumed.take() {
-            Some(e) => (e, stage_start(&rows, plan.size(k))),
+            Some(e) => e,
             None => {
                 let policies: Option<Vec<AnyPolicy>> = prev
                     .as_ref()
@@ -515,31 +556,14 @@ pub fn run_igaps_from(
     })
 }
 
-/// The first row of the trailing run of rows with `modules` modules.
-pub fn stage_start(rows: &[EpisodeResult], modules: u32) -> usize {
-    rows.iter()
-        .rposition(|r| r.modules != modules)
-        .map_or(0, |i| i + 1)
-}
-
-/// The stage whose state a checkpoint after `rows` holds: the stage under way, or at a
-/// stage boundary (and at the end) the stage just finished. With the episode it began at.
-pub fn checkpoint_stage(plan: &StagePlan, rows: &[EpisodeResult]) -> Result<(usize, u32), String> {
-    let pos = plan.position(rows)?;
-    Ok(match pos.current {
-        Some((k, start)) if start as usize != rows.len() || k == 0 => (k, start),
-        _ => pos
-            .done
-            .last()
-            .map_or((0, 0), |r| (r.stage, r.first_episode)),
-    })
-}
-
 /// The state an IGAPS run resumes with from checkpoint `ck` (read from `path`).
 pub fn resume_engine(cfg: &RunConfig, ck: &Checkpoint, path: &str) -> anyhow::Result<Resume> {
     let plan = StagePlan::of(cfg)?;
     let (rows, _) = ck.rows();
-    let (k, start) = checkpoint_stage(&plan, &rows).map_err(|e| anyhow::anyhow!("{path}: {e}"))?;
+    let (k, start) = plan
+        .resume_point(&rows)
+        .map_err(|e| anyhow::anyhow!("{path}: {e}"))?
+        .state_stage();
     ck.expect_run(&cfg.to_toml(), plan.size(k), path)?;
     let mut engine = stage_engine(&plan, k, None, start)?;
     crate::train::restore_engine(&mut engine, ck, path)?;

@@ -1077,8 +1077,10 @@ pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<S
         let ck = Checkpoint::load(&path)?;
         let modules = match &plan {
             Some(plan) => {
-                let (k, _) = crate::igaps::checkpoint_stage(plan, &ck.rows().0)
-                    .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+                let (k, _) = plan
+                    .resume_point(&ck.rows().0)
+                    .map_err(|e| anyhow::anyhow!("{name}: {e}"))?
+                    .state_stage();
                 plan.size(k)
             }
             None => n,
@@ -1242,22 +1244,12 @@ fn drive(
         (p.rows, p.events) = ck.rows();
     }
     if let Some(plan) = plan {
-        let pos = plan
-            .position(&p.rows)
+        let at = plan
+            .resume_point(&p.rows)
             .map_err(|e| anyhow::anyhow!("the checkpoint's curve: {e}"))?;
-        p.stages = pos.done;
-        (p.stage, p.stage_start) = match pos.current {
-            Some((k, start)) => (k, start as usize),
-            None => (plan.stages() - 1, p.rows.len()),
-        };
-        boundary = resumed.is_some()
-            && pos.current.is_some_and(|(k, _)| k > 0)
-            && p.stage_start == p.rows.len();
-        if pos.current.is_none() {
-            // Every stage is over: the last one's state is in the checkpoint.
-            p.stages.pop();
-            p.stage_start = crate::igaps::stage_start(&p.rows, plan.size(p.stage));
-        }
+        boundary = at.boundary;
+        (p.stage, p.stage_start) = (at.stage, at.start as usize);
+        p.stages = at.done;
         d.n = plan.size(p.stage);
     }
     // Modules inert at the checkpoint stay so (no agent, no restart), unless a new
