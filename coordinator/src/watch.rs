@@ -105,15 +105,15 @@ pub fn run(args: WatchArgs) -> Result<()> {
     let modules = world::format::initial_lattice(&cfg.robot)?.module_count() as u32;
     let layout = shared::messages::layout_for(&run_id, modules, &cfg);
     let deadline = Instant::now() + Duration::from_secs_f64(args.wait.max(0.0));
-    while !coordinator_alive(&layout)? && Instant::now() < deadline {
+    while !coordinator_alive(&layout)? {
+        if Instant::now() >= deadline {
+            bail!(
+                "no swarm is running in {} (run id {run_id}): start one with coordinator swarm --out {}",
+                args.dir.display(),
+                args.dir.display()
+            );
+        }
         std::thread::sleep(Duration::from_millis(200));
-    }
-    if !coordinator_alive(&layout)? {
-        bail!(
-            "no swarm is running in {} (run id {run_id}): start one with coordinator swarm --out {}",
-            args.dir.display(),
-            args.dir.display()
-        );
     }
     let mut w: StateWatcher = StateWatcher::open(
         &layout,

@@ -629,15 +629,7 @@ impl Driver {
             tracing::warn!("every module is inert: no checkpoint after episode {done}");
             return Ok(None);
         }
-        let ask = encode(
-            Direction::CoordinatorToAgent,
-            &CoordinatorToAgent::DumpState { episode: done },
-        );
-        for &i in &living {
-            self.t
-                .send_ctrl(Peer::Agent(i), &ask)
-                .with_context(|| format!("sending to agent {i}"))?;
-        }
+        self.to_agents(&CoordinatorToAgent::DumpState { episode: done })?;
         let mut states = self.collect_from(&living, "the agents' states", |m| match m {
             AgentToCoordinator::State {
                 module,
