@@ -652,18 +652,7 @@ fn nap(t: &mut IpcTransport, me: u32, how_long: Duration) -> Result<()> {
     loop {
         while let Some(msg) = t.try_recv()? {
             match msg {
-                Incoming::Ctrl(bytes) => {
-                    match decode::<CoordinatorToAgent>(Direction::CoordinatorToAgent, &bytes) {
-                        Ok(CoordinatorToAgent::Ping { nonce }) => pong(t, me, nonce)?,
-                        Ok(CoordinatorToAgent::Shutdown) => bail!("shut down mid-episode"),
-                        Ok(other) => tracing::warn!(
-                            module = me,
-                            ?other,
-                            "control message mid-episode ignored"
-                        ),
-                        Err(e) => bail!("bad control message from the coordinator: {e}"),
-                    }
-                }
+                Incoming::Ctrl(bytes) => control_mid_episode(t, me, &bytes)?,
                 Incoming::Hot(f) => {
                     tracing::warn!(module = me, ?f, "frame while waiting on my clock; ignored")
                 }
@@ -677,7 +666,21 @@ fn nap(t: &mut IpcTransport, me: u32, how_long: Duration) -> Result<()> {
     }
 }
 
-/// The next frame from the world (control messages cannot come mid-episode).
+/// A control message in the middle of an asynchronous episode: heartbeats are answered,
+/// `Shutdown` stops the agent, anything else waits for no one and is ignored.
+fn control_mid_episode(t: &mut IpcTransport, me: u32, bytes: &[u8]) -> Result<()> {
+    match decode::<CoordinatorToAgent>(Direction::CoordinatorToAgent, bytes) {
+        Ok(CoordinatorToAgent::Ping { nonce }) => pong(t, me, nonce),
+        Ok(CoordinatorToAgent::Shutdown) => bail!("shut down mid-episode"),
+        Ok(other) => {
+            tracing::warn!(module = me, ?other, "control message mid-episode ignored");
+            Ok(())
+        }
+        Err(e) => bail!("bad control message from the coordinator: {e}"),
+    }
+}
+
+/// The next frame from the world (only heartbeats and `Shutdown` come mid-episode).
 fn await_world(t: &mut IpcTransport, me: u32) -> Result<WorldToAgent> {
     let started = std::time::Instant::now();
     loop {
@@ -686,16 +689,7 @@ fn await_world(t: &mut IpcTransport, me: u32) -> Result<WorldToAgent> {
                 Ok(m) => return Ok(m),
                 Err(e) => tracing::warn!(module = me, error = %e, "undecodable frame; ignored"),
             },
-            Some(Incoming::Ctrl(bytes)) => {
-                match decode::<CoordinatorToAgent>(Direction::CoordinatorToAgent, &bytes) {
-                    Ok(CoordinatorToAgent::Shutdown) => bail!("shut down mid-episode"),
-                    Ok(CoordinatorToAgent::Ping { nonce }) => pong(t, me, nonce)?,
-                    Ok(other) => {
-                        tracing::warn!(module = me, ?other, "control message mid-episode ignored")
-                    }
-                    Err(e) => bail!("bad control message from the coordinator: {e}"),
-                }
-            }
+            Some(Incoming::Ctrl(bytes)) => control_mid_episode(t, me, &bytes)?,
             None => {
                 if started.elapsed() > Duration::from_secs(2) && !t.peer_alive(Peer::World)? {
                     bail!("orphaned: the world-server went away mid-episode");
