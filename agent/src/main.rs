@@ -6,12 +6,7 @@ use agent::agent_loop::{run_agent, AgentArgs};
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    shared::init_logging();
     let args = AgentArgs::parse();
     match run_agent(&args) {
         Ok(()) => std::process::ExitCode::SUCCESS,

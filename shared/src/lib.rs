@@ -15,4 +15,15 @@ pub mod rng;
 pub mod transport;
 
 pub use action::{Action, ActionSet, Dir};
+
+/// Logs of every binary of the system: to stderr, filtered by `RUST_LOG` (default
+/// `warn`).
+pub fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}
 pub use observation::ObservationModel;
