@@ -136,13 +136,18 @@ impl Engine {
 
     fn run_sync(&mut self) -> EpisodeResult {
         let start = self.begin();
-        let n = self.modules();
         let (mut moves, mut failed) = (0u64, 0u64);
         for _ in 0..self.cfg.steps {
             let (m, f) = self.round();
             moves += m;
             failed += f;
         }
+        self.result(start, moves, failed)
+    }
+
+    /// The episode's result, from the sum of the modules' x at its start.
+    fn result(&self, start: i64, moves: u64, failed: u64) -> EpisodeResult {
+        let n = self.modules();
         EpisodeResult {
             episode: self.episode,
             modules: n,
@@ -231,13 +236,7 @@ impl Engine {
                 seq += 1;
             }
         }
-        EpisodeResult {
-            episode: self.episode,
-            modules: n,
-            reward: (self.lattice.sum_x() - start) as f64 / f64::from(n),
-            moves,
-            failed,
-        }
+        self.result(start, moves, failed)
     }
 
     /// One synchronous round on the current lattice, without reset or learning (for
