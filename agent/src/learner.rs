@@ -56,17 +56,18 @@ impl Learner {
         Ok(())
     }
 
-    /// A cheap fingerprint of the parameters (FNV-1a over their bits): pooled learners
-    /// that must stay identical compare it.
+    /// A cheap fingerprint of the parameters: pooled learners that must stay identical
+    /// compare it (only among the agents of one run: it is neither stored nor sent
+    /// beyond the coordinator, so its value may change between versions).
+    ///
+    /// FNV-1a's step, `h = (h ^ word) * prime`, taken per 64-bit word (each parameter's
+    /// bits) instead of per byte, over four interleaved lanes (parameter `i` goes to lane
+    /// `i % 4`) so that the multiplications do not wait on each other, the lanes then
+    /// folded in order, then the count. Each step is a bijection of `h` for a given word
+    /// and of the word for a given `h` (the prime is odd), so two parameter vectors of
+    /// the same length that differ in one parameter always give different checksums.
     pub fn checksum(&self) -> u64 {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for p in self.policy.as_dyn().params() {
-            for b in p.to_bits().to_le_bytes() {
-                h ^= u64::from(b);
-                h = h.wrapping_mul(0x0000_0100_0000_01b3);
-            }
-        }
-        h
+        checksum_of(self.policy.as_dyn().params())
     }
 
     /// This episode's counters in canonical form.
@@ -112,6 +113,25 @@ impl Learner {
     }
 }
 
+/// [`Learner::checksum`] of `params`.
+fn checksum_of(params: &[f64]) -> u64 {
+    const BASIS: u64 = 0xcbf2_9ce4_8422_2325;
+    const PRIME: u64 = 0x0000_0100_0000_01b3;
+    let step = |h: u64, w: u64| (h ^ w).wrapping_mul(PRIME);
+    let mut lanes = [BASIS; 4];
+    let mut quads = params.chunks_exact(4);
+    for q in &mut quads {
+        for (h, p) in lanes.iter_mut().zip(q) {
+            *h = step(*h, p.to_bits());
+        }
+    }
+    for (h, p) in lanes.iter_mut().zip(quads.remainder()) {
+        *h = step(*h, p.to_bits());
+    }
+    let h = lanes.into_iter().fold(BASIS, step);
+    step(h, params.len() as u64)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -152,5 +172,39 @@ mod tests {
                 "episode {episode}"
             );
         }
+    }
+
+    /// The checksum tells parameters apart that differ in one parameter by one ulp (in
+    /// every position: each lane and the remainder), and is equal for equal parameters.
+    #[test]
+    fn checksum_sees_one_ulp_and_equal_parameters_agree() {
+        let mut r = stream(5, Stream::Module(0));
+        for len in [0usize, 1, 3, 4, 5, 9, 2304] {
+            let params: Vec<f64> = (0..len)
+                .map(|_| shared::rng::unit(&mut r) * 2.0 - 1.0)
+                .collect();
+            let base = checksum_of(&params);
+            assert_eq!(base, checksum_of(&params.clone()), "len {len}");
+            for i in 0..len {
+                for bump in [1i64, -1] {
+                    let mut q = params.clone();
+                    q[i] = f64::from_bits((q[i].to_bits() as i64 + bump) as u64);
+                    assert_ne!(
+                        checksum_of(&q),
+                        base,
+                        "len {len}, parameter {i}, {bump} ulp"
+                    );
+                }
+            }
+        }
+        // Two learners of equal parameters agree; one ulp in one of them is seen.
+        let t = TablePolicy::zeros(ObservationModel::Moore2, 9);
+        let a = Learner::new(AnyPolicy::Table(t.clone()), 0.03, 0.7);
+        let mut b = Learner::new(AnyPolicy::Table(t), 0.03, 0.7);
+        assert_eq!(a.checksum(), b.checksum());
+        b.policy.as_dyn_mut().params_mut()[17] = f64::from_bits(1);
+        assert_ne!(a.checksum(), b.checksum());
+        // The count is part of it: a trailing zero is not the same as none.
+        assert_ne!(checksum_of(&[1.0]), checksum_of(&[1.0, 0.0]));
     }
 }
