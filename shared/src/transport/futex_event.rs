@@ -19,7 +19,7 @@ use core::marker::PhantomData;
 use core::mem::MaybeUninit;
 use core::ptr::NonNull;
 use std::sync::atomic::{AtomicU32, Ordering::SeqCst};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use iceoryx2_bb_elementary_traits::testing::abandonable::Abandonable;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
@@ -88,23 +88,19 @@ fn notify(m: &FutexMgmt) {
     }
 }
 
-/// Waits for tokens until `deadline` (`None`: forever) and consumes them; `Ok` on
-/// timeout too (iceoryx2 then finds no event id set).
-fn wait(m: &FutexMgmt, deadline: Option<Instant>) -> Result<(), ListenerWaitError> {
+/// Waits for tokens for up to `timeout` (`None`: forever) and consumes them; `Ok` on
+/// timeout too (iceoryx2 then finds no event id set). A timed wait may end early, without
+/// a token, when the sleep was woken for a token another look had already taken: its
+/// caller (the transport's `recv`) looks at the clock and waits again. So a timed wait
+/// reads no clock: one `FUTEX_WAIT` with the relative timeout.
+fn wait(m: &FutexMgmt, timeout: Option<Duration>) -> Result<(), ListenerWaitError> {
     loop {
         if m.count.swap(0, SeqCst) > 0 {
             return Ok(());
         }
-        let timeout = match deadline {
-            Some(d) => {
-                let left = d.saturating_duration_since(Instant::now());
-                if left.is_zero() {
-                    return Ok(());
-                }
-                Some(left)
-            }
-            None => None,
-        };
+        if timeout.is_some_and(|t| t.is_zero()) {
+            return Ok(());
+        }
         m.waiters.fetch_add(1, SeqCst);
         let r = if m.count.load(SeqCst) == 0 {
             futex(&m.count, libc::FUTEX_WAIT, 0, timeout)
@@ -114,11 +110,21 @@ fn wait(m: &FutexMgmt, deadline: Option<Instant>) -> Result<(), ListenerWaitErro
         m.waiters.fetch_sub(1, SeqCst);
         if r == -1 {
             match std::io::Error::last_os_error().raw_os_error() {
-                // A token came before the kernel looked, or the time is up: look again.
-                Some(libc::EAGAIN) | Some(libc::ETIMEDOUT) => {}
+                // A token came before the kernel looked: take it.
+                Some(libc::EAGAIN) => continue,
+                // The time is up: take a token that came meanwhile, if any.
+                Some(libc::ETIMEDOUT) => {
+                    m.count.swap(0, SeqCst);
+                    return Ok(());
+                }
                 Some(libc::EINTR) => return Err(ListenerWaitError::InterruptSignal),
                 _ => return Err(ListenerWaitError::InternalFailure),
             }
+        }
+        if timeout.is_some() {
+            // Woken: take the token, or end early without one (see above).
+            m.count.swap(0, SeqCst);
+            return Ok(());
         }
     }
 }
@@ -218,7 +224,7 @@ impl<E: EventState, S: DynamicStorage<State<E, FutexMgmt>>> WaiterInterface<E, F
     }
 
     fn timed_wait(&self, timeout: Duration) -> Result<(), ListenerWaitError> {
-        wait(self.mgmt(), Instant::now().checked_add(timeout))
+        wait(self.mgmt(), Some(timeout))
     }
 
     fn blocking_wait(&self) -> Result<(), ListenerWaitError> {
@@ -262,9 +268,10 @@ pub type FutexShmCountingBitSet = EventImpl<
 mod tests {
     use super::*;
     use std::sync::Arc;
+    use std::time::Instant;
 
-    fn soon(d: Duration) -> Option<Instant> {
-        Instant::now().checked_add(d)
+    fn soon(d: Duration) -> Option<Duration> {
+        Some(d)
     }
 
     /// A token given before the wait is not lost: the wait returns at once and consumes

@@ -115,15 +115,21 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFac
 
 use super::ipc_service;
 use super::{
-    deadline_after, remaining, HotFrame, Incoming, Peer, StateBroadcast, StateObserver,
-    SwarmLayout, Transport, TransportError,
+    deadline_after, remaining, remaining_at, HotFrame, Incoming, Peer, StateBroadcast,
+    StateObserver, SwarmLayout, Transport, TransportError,
 };
 
 /// The thread-safe variant of the iceoryx2 backend (`Send`).
 pub type IpcTransportThreadsafe = IpcTransport<ipc_service::IpcThreadsafe>;
 
-/// Event id a sender notifies after each message.
+/// Event id of a notification that names no subscriber (a sender's retry while the
+/// receiver has not connected yet): the receiver drains both.
 const EVENT_MAIL: usize = 1;
+/// Event id a sender notifies after a hot frame: the receiver drains its hot subscriber.
+const EVENT_HOT: usize = 2;
+/// Event id a sender notifies after a control message: the receiver drains its control
+/// subscriber.
+const EVENT_CTRL: usize = 3;
 /// Greatest event id used (services are created with this maximum). Keep it
 /// small: every listener wake-up scans all ids; iceoryx2's default of 255
 /// cost ~5 us per ping-pong round trip.
@@ -145,6 +151,10 @@ const INITIAL_CTRL_SLICE: usize = 4096;
 /// With `HandleTerminationRequests`, the longest a blocked `recv` goes
 /// without checking for a caught SIGINT/SIGTERM.
 const TERMINATION_POLL: Duration = Duration::from_millis(100);
+/// With `HandleTerminationRequests`, how often a `recv` that keeps finding messages looks
+/// at the termination flag (each look takes iceoryx2's signal-handler mutex twice): at
+/// most this long after a signal, well within [`TERMINATION_POLL`].
+const TERMINATION_CHECK_EVERY: Duration = Duration::from_millis(10);
 
 /// Buffer of a state watcher's subscriber (older states are overwritten).
 pub const STATE_BUFFER_SIZE: usize = 4;
@@ -606,6 +616,8 @@ fn wait_err(e: impl std::error::Error + Send + Sync + 'static) -> TransportError
 // ---------------------------------------------------------------------------
 
 struct Outbox<S: Service> {
+    /// The peer this outbox sends to.
+    to: Peer,
     hot: Publisher<S, HotFrame, MsgHeader>,
     ctrl: Publisher<S, [u8], MsgHeader>,
     notifier: Notifier<S>,
@@ -628,10 +640,79 @@ struct StateOutbox<S: Service> {
     _wake: EventFactory<S>,
 }
 
+/// The next expected sequence number of every sender: by [`peer_slot`] for the peers of
+/// the layout (no hashing per message), in a map for any other code a header names.
 #[derive(Default)]
 struct Reorder {
-    /// Next expected sequence number per sender code.
-    expected: HashMap<u32, u64>,
+    expected: Vec<u64>,
+    others: HashMap<u32, u64>,
+}
+
+impl Reorder {
+    fn new(agents: u32) -> Reorder {
+        Reorder {
+            expected: vec![0; agents as usize + 2],
+            others: HashMap::new(),
+        }
+    }
+
+    fn expected(&self, agents: u32, sender: u32) -> u64 {
+        match code_slot(agents, sender) {
+            Some(i) => self.expected[i],
+            None => self.others.get(&sender).copied().unwrap_or(0),
+        }
+    }
+
+    fn set_expected(&mut self, agents: u32, sender: u32, seq: u64) {
+        match code_slot(agents, sender) {
+            Some(i) => self.expected[i] = seq,
+            None => {
+                self.others.insert(sender, seq);
+            }
+        }
+    }
+}
+
+/// The index of peer `p` in the per-peer vectors of a layout of `agents` agents: agents
+/// first, then the world, then the coordinator; `None` for an agent beyond the layout.
+fn peer_slot(agents: u32, p: Peer) -> Option<usize> {
+    match p {
+        Peer::Agent(i) if i < agents => Some(i as usize),
+        Peer::Agent(_) => None,
+        Peer::World => Some(agents as usize),
+        Peer::Coordinator => Some(agents as usize + 1),
+    }
+}
+
+/// [`peer_slot`] of the peer a header's sender code names.
+fn code_slot(agents: u32, code: u32) -> Option<usize> {
+    peer_slot(agents, code_peer(code))
+}
+
+/// Which subscribers the consumed wake-up events name (see [`EVENT_HOT`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct Pending {
+    hot: bool,
+    ctrl: bool,
+}
+
+impl Pending {
+    const BOTH: Pending = Pending {
+        hot: true,
+        ctrl: true,
+    };
+
+    fn any(self) -> bool {
+        self.hot || self.ctrl
+    }
+
+    fn add(&mut self, id: EventId) {
+        match id.as_value() {
+            EVENT_HOT => self.hot = true,
+            EVENT_CTRL => self.ctrl = true,
+            _ => *self = Pending::BOTH,
+        }
+    }
 }
 
 /// One participant's endpoint on the iceoryx2 backend. See the module docs.
@@ -648,10 +729,15 @@ pub struct IpcTransport<S: Service = ipc_service::Ipc> {
     /// Sender of the message the last `recv` / `try_recv` returned.
     last_sender: Option<Peer>,
     reorder: Reorder,
+    /// A drain's messages before they are ordered and queued (kept for its capacity).
+    batch: Vec<(MsgHeader, Incoming)>,
+    /// When a `recv` that finds messages looks at the termination flag next.
+    next_termination_check: Instant,
     listener: Listener<S>,
     hot_sub: Subscriber<S, HotFrame, MsgHeader>,
     ctrl_sub: Subscriber<S, [u8], MsgHeader>,
-    outboxes: HashMap<Peer, Outbox<S>>,
+    /// By [`peer_slot`]: `Some` for every peer this endpoint sends to.
+    outboxes: Vec<Option<Outbox<S>>>,
     state: Option<StateOutbox<S>>,
     _inbox: InboxServices<S>,
     // dropped last
@@ -731,7 +817,8 @@ impl<S: Service> IpcTransport<S> {
             .create()
             .map_err(|e| port_err(&ctrl_n, "subscriber", e))?;
 
-        let mut outboxes = HashMap::new();
+        let mut outboxes: Vec<Option<Outbox<S>>> =
+            (0..layout.agents as usize + 2).map(|_| None).collect();
         for to in layout.destinations(me) {
             let services = open_inbox_services(&node, layout, to, deadline)?;
             let (hot_n, ctrl_n, wake_n) = inbox_service_names(to);
@@ -764,20 +851,20 @@ impl<S: Service> IpcTransport<S> {
                 .default_event_id(EventId::new(EVENT_MAIL))
                 .create()
                 .map_err(|e| port_err(&wake_n, "notifier", e))?;
-            outboxes.insert(
+            let slot =
+                peer_slot(layout.agents, to).ok_or(TransportError::UnknownPeer { peer: to })?;
+            outboxes[slot] = Some(Outbox {
                 to,
-                Outbox {
-                    hot,
-                    ctrl,
-                    notifier,
-                    services,
-                    next_seq: 0,
-                    delivered: false,
-                    app_delivered: false,
-                    probe_sent: false,
-                    confirmed: false,
-                },
-            );
+                hot,
+                ctrl,
+                notifier,
+                services,
+                next_seq: 0,
+                delivered: false,
+                app_delivered: false,
+                probe_sent: false,
+                confirmed: false,
+            });
         }
 
         let state = if me == Peer::World {
@@ -819,7 +906,9 @@ impl<S: Service> IpcTransport<S> {
             closed: false,
             queue: VecDeque::new(),
             last_sender: None,
-            reorder: Reorder::default(),
+            reorder: Reorder::new(layout.agents),
+            batch: Vec::new(),
+            next_termination_check: Instant::now(),
             listener,
             hot_sub,
             ctrl_sub,
@@ -839,11 +928,25 @@ impl<S: Service> IpcTransport<S> {
         self.node.config()
     }
 
+    /// The outbox to `to`, if this endpoint sends there.
+    fn outbox_ref(&self, to: Peer) -> Option<&Outbox<S>> {
+        let slot = peer_slot(self.layout.agents, to)?;
+        self.outboxes[slot].as_ref()
+    }
+
+    fn outbox_mut(&mut self, to: Peer) -> Option<&mut Outbox<S>> {
+        let slot = peer_slot(self.layout.agents, to)?;
+        self.outboxes[slot].as_mut()
+    }
+
+    /// The outbox to `to`, or why there is none. (Outboxes exist for exactly the
+    /// layout's destinations of `me`, every one of them a route `check_route` allows.)
     fn outbox(&mut self, to: Peer) -> Result<&mut Outbox<S>, TransportError> {
-        self.layout.check_route(self.me, to)?;
-        self.outboxes
-            .get_mut(&to)
-            .ok_or(TransportError::UnknownPeer { peer: to })
+        if self.outbox_ref(to).is_none() {
+            self.layout.check_route(self.me, to)?;
+            return Err(TransportError::UnknownPeer { peer: to });
+        }
+        Ok(self.outbox_mut(to).expect("looked up above"))
     }
 
     fn map_send_err(to: Peer, waited: Duration, e: SendError) -> TransportError {
@@ -869,6 +972,7 @@ impl<S: Service> IpcTransport<S> {
         &mut self,
         to: Peer,
         flags: u32,
+        event: EventId,
         mut attempt: impl FnMut(&mut Outbox<S>, MsgHeader) -> Result<usize, TransportError>,
     ) -> Result<(), TransportError> {
         let sender = peer_code(self.me);
@@ -889,7 +993,7 @@ impl<S: Service> IpcTransport<S> {
                 ob.next_seq += 1;
                 return ob
                     .notifier
-                    .notify()
+                    .notify_with_custom_event_id(event)
                     .map(|_| ())
                     .map_err(|e| TransportError::Send {
                         to,
@@ -923,7 +1027,7 @@ impl<S: Service> IpcTransport<S> {
         bytes: &[u8],
     ) -> Result<(), TransportError> {
         let waited = self.send_timeout;
-        self.send_with(to, flags, |ob, header| {
+        self.send_with(to, flags, EventId::new(EVENT_CTRL), |ob, header| {
             let mut sample =
                 ob.ctrl
                     .loan_slice_uninit(bytes.len())
@@ -941,16 +1045,19 @@ impl<S: Service> IpcTransport<S> {
     }
 
     /// After the first delivery to `to`, asks it to confirm its connection.
+    #[inline]
     fn probe_once(&mut self, to: Peer) {
-        let Some(ob) = self.outboxes.get(&to) else {
-            return;
-        };
-        if ob.probe_sent || ob.confirmed {
-            return;
+        match self.outbox_ref(to) {
+            Some(ob) if !ob.probe_sent && !ob.confirmed => self.send_probe(to),
+            _ => {}
         }
+    }
+
+    #[cold]
+    fn send_probe(&mut self, to: Peer) {
         match self.send_ctrl_flagged(to, FLAG_PROBE, &[]) {
             Ok(()) => {
-                if let Some(ob) = self.outboxes.get_mut(&to) {
+                if let Some(ob) = self.outbox_mut(to) {
                     ob.probe_sent = true;
                 }
             }
@@ -963,7 +1070,7 @@ impl<S: Service> IpcTransport<S> {
     /// Handles transport-internal messages found by a drain.
     fn handle_internal(&mut self, probes: Vec<u32>, acks: Vec<u32>) {
         for code in acks {
-            if let Some(ob) = self.outboxes.get_mut(&code_peer(code)) {
+            if let Some(ob) = self.outbox_mut(code_peer(code)) {
                 ob.confirmed = true;
             }
         }
@@ -976,7 +1083,7 @@ impl<S: Service> IpcTransport<S> {
         let _ = self.ctrl_sub.update_connections();
         for code in probes {
             let peer = code_peer(code);
-            if !self.outboxes.contains_key(&peer) {
+            if self.outbox_ref(peer).is_none() {
                 continue;
             }
             if let Err(e) = self.send_ctrl_flagged(peer, FLAG_PROBE_ACK, &[]) {
@@ -996,10 +1103,11 @@ impl<S: Service> IpcTransport<S> {
         let pending = |t: &Self| -> Vec<Peer> {
             t.outboxes
                 .iter()
-                .filter(|(p, ob)| {
-                    ob.app_delivered && !ob.confirmed && t.peer_connected(**p).unwrap_or(false)
+                .flatten()
+                .filter(|ob| {
+                    ob.app_delivered && !ob.confirmed && t.peer_connected(ob.to).unwrap_or(false)
                 })
-                .map(|(p, _)| *p)
+                .map(|ob| ob.to)
                 .collect()
         };
         for peer in pending(self) {
@@ -1022,46 +1130,54 @@ impl<S: Service> IpcTransport<S> {
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
                 Err(e) => return Err(wait_err(e)),
             }
-            self.drain()?;
+            self.drain(Pending::BOTH)?;
         }
     }
 
     /// Whether `peer`'s endpoint is currently open (its inbox subscribers and
     /// listener exist). Cheap: reads the services' dynamic configs.
     pub fn peer_connected(&self, peer: Peer) -> Result<bool, TransportError> {
-        let ob = self
-            .outboxes
-            .get(&peer)
-            .ok_or(TransportError::NotRoutable {
-                from: self.me,
-                to: peer,
-            })?;
+        let ob = self.outbox_ref(peer).ok_or(TransportError::NotRoutable {
+            from: self.me,
+            to: peer,
+        })?;
         Ok(ob.services.hot.dynamic_config().number_of_subscribers() > 0
             && ob.services.ctrl.dynamic_config().number_of_subscribers() > 0
             && ob.services.wake.dynamic_config().number_of_listeners() > 0)
     }
 
-    /// Copies everything delivered so far out of both subscribers (releasing
-    /// the shared-memory samples at once) into the local queue, restoring
+    /// Copies everything delivered so far out of the subscribers `pending` names
+    /// (releasing the shared-memory samples at once) into the local queue, restoring
     /// per-sender order.
-    fn drain(&mut self) -> Result<(), TransportError> {
-        let mut batch: Vec<(MsgHeader, Incoming)> = Vec::new();
-        self.drain_subscribers(&mut batch)?;
+    fn drain(&mut self, pending: Pending) -> Result<(), TransportError> {
+        let mut batch = std::mem::take(&mut self.batch);
+        let r = self.drain_into(&mut batch, pending);
+        batch.clear();
+        self.batch = batch;
+        r
+    }
+
+    fn drain_into(
+        &mut self,
+        batch: &mut Vec<(MsgHeader, Incoming)>,
+        pending: Pending,
+    ) -> Result<(), TransportError> {
+        self.drain_subscribers(batch, pending)?;
         if batch.is_empty() {
             return Ok(());
         }
         // A gap in a sender's sequence means a message it sent earlier (on the
         // other subscriber) is already delivered but was not visible when we
-        // drained that subscriber: drain once more to pick it up.
-        if self.has_gap(&batch) {
-            self.drain_subscribers(&mut batch)?;
+        // drained that subscriber: drain both once more to pick it up.
+        if self.has_gap(batch) {
+            self.drain_subscribers(batch, Pending::BOTH)?;
         }
-        self.order_batch(&mut batch);
+        self.order_batch(batch);
+        let agents = self.layout.agents;
         let (mut probes, mut acks) = (Vec::new(), Vec::new());
-        for (h, m) in batch {
+        for (h, m) in batch.drain(..) {
             self.reorder
-                .expected
-                .insert(h.sender, h.seq.wrapping_add(1));
+                .set_expected(agents, h.sender, h.seq.wrapping_add(1));
             match h.flags {
                 0 => self.queue.push_back((code_peer(h.sender), m)),
                 FLAG_PROBE => probes.push(h.sender),
@@ -1082,8 +1198,9 @@ impl<S: Service> IpcTransport<S> {
     fn drain_subscribers(
         &self,
         batch: &mut Vec<(MsgHeader, Incoming)>,
+        pending: Pending,
     ) -> Result<(), TransportError> {
-        loop {
+        while pending.hot {
             match self.hot_sub.receive() {
                 Ok(Some(s)) => batch.push((*s.user_header(), Incoming::Hot(*s.payload()))),
                 Ok(None) => break,
@@ -1095,7 +1212,7 @@ impl<S: Service> IpcTransport<S> {
                 }
             }
         }
-        loop {
+        while pending.ctrl {
             match self.ctrl_sub.receive() {
                 Ok(Some(s)) => batch.push((*s.user_header(), Incoming::Ctrl(s.payload().to_vec()))),
                 Ok(None) => break,
@@ -1110,15 +1227,23 @@ impl<S: Service> IpcTransport<S> {
         Ok(())
     }
 
+    /// Whether some sender's smallest sequence number in `batch` is beyond the one
+    /// expected next from it.
     fn has_gap(&self, batch: &[(MsgHeader, Incoming)]) -> bool {
-        let mut min_seq: HashMap<u32, u64> = HashMap::new();
-        for (h, _) in batch {
-            let e = min_seq.entry(h.sender).or_insert(h.seq);
-            *e = (*e).min(h.seq);
-        }
-        min_seq.iter().any(|(sender, seq)| {
-            let expected = self.reorder.expected.get(sender).copied().unwrap_or(0);
-            *seq > expected
+        let agents = self.layout.agents;
+        // Each sender once, at its first message (a batch holds a few messages: the
+        // quadratic look-up allocates nothing).
+        batch.iter().enumerate().any(|(i, (h, _))| {
+            if batch[..i].iter().any(|(g, _)| g.sender == h.sender) {
+                return false;
+            }
+            let min = batch[i..]
+                .iter()
+                .filter(|(g, _)| g.sender == h.sender)
+                .map(|(g, _)| g.seq)
+                .min()
+                .unwrap_or(h.seq);
+            min > self.reorder.expected(agents, h.sender)
         })
     }
 
@@ -1126,7 +1251,14 @@ impl<S: Service> IpcTransport<S> {
     /// senders occupy in the batch (so interleaving between senders stays as
     /// drained).
     fn order_batch(&self, batch: &mut [(MsgHeader, Incoming)]) {
-        if batch.len() < 2 {
+        // Nearly always in order already (one subscriber's messages of one sender are;
+        // only a sender's hot and control messages drained apart are not).
+        let in_order = batch.iter().enumerate().all(|(i, (h, _))| {
+            batch[..i]
+                .iter()
+                .all(|(g, _)| g.sender != h.sender || g.seq <= h.seq)
+        });
+        if in_order {
             return;
         }
         let mut slots: HashMap<u32, Vec<usize>> = HashMap::new();
@@ -1164,24 +1296,14 @@ impl<S: Service> IpcTransport<S> {
         }
     }
 
-    /// `try_recv`, consuming the pending wake-up events first or not (when a wait
-    /// has just consumed them).
-    fn try_recv_inner(&mut self, consume: bool) -> Result<Option<Incoming>, TransportError> {
-        if let Some(m) = self.pop_queued() {
-            return Ok(Some(m));
-        }
+    /// Hands the newest state to watchers that connected since the last publish
+    /// (history), without waiting for the next publish (the world's endpoint only).
+    fn connect_state_watchers(&self) {
         if let Some(st) = &self.state {
-            // Hands the newest state to watchers that connected since the last
-            // publish (history), without waiting for the next publish.
             if let Err(e) = st.publisher.update_connections() {
                 tracing::debug!(error = ?e, "state publisher could not connect to every watcher");
             }
         }
-        if consume {
-            self.consume_wakeups()?;
-        }
-        self.drain()?;
-        Ok(self.pop_queued())
     }
 
     /// The next queued message; records its sender for [`Transport::last_sender`].
@@ -1191,10 +1313,13 @@ impl<S: Service> IpcTransport<S> {
         Some(m)
     }
 
-    /// Consumes pending wake-up events without blocking.
-    fn consume_wakeups(&self) -> Result<(), TransportError> {
-        match self.listener.try_wait(|_| {}) {
-            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+    /// Consumes pending wake-up events without blocking; says which subscribers they
+    /// name.
+    fn consume_wakeups(&self) -> Result<Pending, TransportError> {
+        let mut pending = Pending::default();
+        match self.listener.try_wait(|e| pending.add(e.id)) {
+            Ok(_) => Ok(pending),
+            Err(ListenerWaitError::InterruptSignal) => Ok(Pending::BOTH),
             Err(e) => Err(wait_err(e)),
         }
     }
@@ -1207,7 +1332,7 @@ impl<S: Service> Transport for IpcTransport<S> {
 
     fn send_hot(&mut self, to: Peer, frame: &HotFrame) -> Result<(), TransportError> {
         let waited = self.send_timeout;
-        self.send_with(to, 0, |ob, header| {
+        self.send_with(to, 0, EventId::new(EVENT_HOT), |ob, header| {
             let mut sample = ob.hot.loan_uninit().map_err(|e| TransportError::Send {
                 to,
                 what: "loan of a hot sample",
@@ -1236,57 +1361,74 @@ impl<S: Service> Transport for IpcTransport<S> {
         Ok(())
     }
 
+    /// Consumes the pending wake-up events, then drains both subscribers whatever the
+    /// events named (a poll is no hot path; it finds what a lost notification left).
     fn try_recv(&mut self) -> Result<Option<Incoming>, TransportError> {
         self.last_sender = None;
-        self.try_recv_inner(true)
+        if let Some(m) = self.pop_queued() {
+            return Ok(Some(m));
+        }
+        self.connect_state_watchers();
+        self.consume_wakeups()?;
+        self.drain(Pending::BOTH)?;
+        Ok(self.pop_queued())
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError> {
         self.last_sender = None;
-        let deadline = deadline_after(timeout);
-        // The subscribers first, without asking the event socket: in a
-        // request/response pattern the answer is usually not there yet, and the
-        // wait below consumes every pending event (iceoryx2's wait calls back
-        // for all of them), so after a wait we drain without asking again. A
-        // message found without waiting has its event consumed (it is usually
-        // pending). Every recv drains before it waits, so consuming an event
-        // whose message arrives later loses nothing: a message that arrives
-        // after the drain leaves a pending event, so the wait returns at once.
-        // (iceoryx2's unix-socket listener costs ~7 system calls per wait and
-        // 1-2 per non-blocking look: this order does each at most once.)
-        // Messages queued by an earlier drain had their events consumed then.
+        // Messages queued by an earlier drain first.
         if let Some(m) = self.pop_queued() {
             return Ok(Some(m));
         }
-        let mut waited = false;
+        let mut now = Instant::now();
+        let deadline = now.checked_add(timeout);
+        self.connect_state_watchers();
+        // Consume the pending wake-up events, then drain the subscribers they name
+        // (every sender notifies after its message is in our subscriber, with the id
+        // of that subscriber): a message whose event comes after the consume leaves
+        // a pending event, so the wait below returns at once. Consuming first, then
+        // draining, is what makes skipping the drain safe: in a request/response
+        // pattern the answer is usually not there yet, and a drain without an event
+        // would look at every sender's connection for nothing (iceoryx2's receive
+        // scans all of them). A wait that ends without an event (its slice is over,
+        // or a signal interrupted it) drains both subscribers, so even a message
+        // whose notification was lost is found within a slice.
+        let mut pending = self.consume_wakeups()?;
+        let handle_signals =
+            self.node.signal_handling_mode() == SignalHandlingMode::HandleTerminationRequests;
+        let mut force_termination_check = false;
         loop {
-            if let Some(m) = self.try_recv_inner(false)? {
-                if !waited {
-                    self.consume_wakeups()?;
-                }
-                return Ok(Some(m));
+            if handle_signals && (force_termination_check || now >= self.next_termination_check) {
+                self.next_termination_check = now + TERMINATION_CHECK_EVERY;
+                self.check_termination()?;
             }
-            let remaining = remaining(deadline);
-            if remaining.is_zero() {
+            if pending.any() {
+                self.drain(pending)?;
+                if let Some(m) = self.pop_queued() {
+                    return Ok(Some(m));
+                }
+            }
+            let left = remaining_at(deadline, now);
+            if left.is_zero() {
                 return Ok(None);
             }
-            let handle_signals =
-                self.node.signal_handling_mode() == SignalHandlingMode::HandleTerminationRequests;
             let slice = if handle_signals {
                 // The signal may hit another thread and not interrupt this
                 // wait: look at the termination flag at least this often.
-                remaining.min(TERMINATION_POLL)
+                left.min(TERMINATION_POLL)
             } else {
-                remaining
+                left
             };
-            match self.listener.timed_wait(|_| {}, slice) {
-                Ok(_) => waited = true,
-                Err(ListenerWaitError::InterruptSignal) => waited = false,
+            pending = Pending::default();
+            match self.listener.timed_wait(|e| pending.add(e.id), slice) {
+                Ok(_) if pending.any() => force_termination_check = false,
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {
+                    pending = Pending::BOTH;
+                    force_termination_check = true;
+                }
                 Err(e) => return Err(wait_err(e)),
             }
-            if handle_signals {
-                self.check_termination()?;
-            }
+            now = Instant::now();
         }
     }
 

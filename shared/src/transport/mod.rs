@@ -425,11 +425,18 @@ pub(crate) fn deadline_after(timeout: Duration) -> Option<std::time::Instant> {
 /// wait so OS timeouts never overflow.
 #[cfg(feature = "ipc")]
 pub(crate) fn remaining(deadline: Option<std::time::Instant>) -> Duration {
+    remaining_at(deadline, std::time::Instant::now())
+}
+
+/// [`remaining`] as of `now` (a clock read the caller already made).
+#[cfg(feature = "ipc")]
+pub(crate) fn remaining_at(
+    deadline: Option<std::time::Instant>,
+    now: std::time::Instant,
+) -> Duration {
     const MAX_WAIT: Duration = Duration::from_secs(3600);
     match deadline {
-        Some(d) => d
-            .saturating_duration_since(std::time::Instant::now())
-            .min(MAX_WAIT),
+        Some(d) => d.saturating_duration_since(now).min(MAX_WAIT),
         None => MAX_WAIT,
     }
 }
