@@ -689,27 +689,39 @@ fn code_slot(agents: u32, code: u32) -> Option<usize> {
     peer_slot(agents, code_peer(code))
 }
 
-/// Which subscribers the consumed wake-up events name (see [`EVENT_HOT`]).
+/// How many messages a drain takes at most from each subscriber: the number of
+/// notifications the consumed wake-up events count for it (see [`EVENT_HOT`]), or all
+/// ([`u64::MAX`]).
+///
+/// Why a bound loses nothing: a sender notifies once per delivered message, with the id
+/// of its subscriber, after the message is in it. So every notification consumed names a
+/// message already receivable; a drain that takes as many messages as it consumed
+/// notifications, or stops earlier because the subscriber is empty, has received at
+/// least as many messages as notifications were consumed, and every message not yet
+/// received still has its notification to come (or pending), which wakes the next
+/// drain. The bound spares the last look of an unbounded drain: iceoryx2's `receive`
+/// finds "nothing" only after scanning every sender's connection (71 at the world of a
+/// 70-agent swarm).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 struct Pending {
-    hot: bool,
-    ctrl: bool,
+    hot: u64,
+    ctrl: u64,
 }
 
 impl Pending {
     const BOTH: Pending = Pending {
-        hot: true,
-        ctrl: true,
+        hot: u64::MAX,
+        ctrl: u64::MAX,
     };
 
     fn any(self) -> bool {
-        self.hot || self.ctrl
+        self.hot > 0 || self.ctrl > 0
     }
 
-    fn add(&mut self, id: EventId) {
+    fn add(&mut self, id: EventId, count: u64) {
         match id.as_value() {
-            EVENT_HOT => self.hot = true,
-            EVENT_CTRL => self.ctrl = true,
+            EVENT_HOT => self.hot = self.hot.saturating_add(count),
+            EVENT_CTRL => self.ctrl = self.ctrl.saturating_add(count),
             _ => *self = Pending::BOTH,
         }
     }
@@ -1200,9 +1212,13 @@ impl<S: Service> IpcTransport<S> {
         batch: &mut Vec<(MsgHeader, Incoming)>,
         pending: Pending,
     ) -> Result<(), TransportError> {
-        while pending.hot {
+        let mut left = pending.hot;
+        while left > 0 {
             match self.hot_sub.receive() {
-                Ok(Some(s)) => batch.push((*s.user_header(), Incoming::Hot(*s.payload()))),
+                Ok(Some(s)) => {
+                    batch.push((*s.user_header(), Incoming::Hot(*s.payload())));
+                    left -= 1;
+                }
                 Ok(None) => break,
                 Err(e) => {
                     return Err(TransportError::Receive {
@@ -1212,9 +1228,13 @@ impl<S: Service> IpcTransport<S> {
                 }
             }
         }
-        while pending.ctrl {
+        let mut left = pending.ctrl;
+        while left > 0 {
             match self.ctrl_sub.receive() {
-                Ok(Some(s)) => batch.push((*s.user_header(), Incoming::Ctrl(s.payload().to_vec()))),
+                Ok(Some(s)) => {
+                    batch.push((*s.user_header(), Incoming::Ctrl(s.payload().to_vec())));
+                    left -= 1;
+                }
                 Ok(None) => break,
                 Err(e) => {
                     return Err(TransportError::Receive {
@@ -1317,7 +1337,7 @@ impl<S: Service> IpcTransport<S> {
     /// name.
     fn consume_wakeups(&self) -> Result<Pending, TransportError> {
         let mut pending = Pending::default();
-        match self.listener.try_wait(|e| pending.add(e.id)) {
+        match self.listener.try_wait(|e| pending.add(e.id, e.count)) {
             Ok(_) => Ok(pending),
             Err(ListenerWaitError::InterruptSignal) => Ok(Pending::BOTH),
             Err(e) => Err(wait_err(e)),
@@ -1380,37 +1400,48 @@ impl<S: Service> Transport for IpcTransport<S> {
         if let Some(m) = self.pop_queued() {
             return Ok(Some(m));
         }
-        let mut now = Instant::now();
-        let deadline = now.checked_add(timeout);
         self.connect_state_watchers();
         // Consume the pending wake-up events, then drain the subscribers they name
         // (every sender notifies after its message is in our subscriber, with the id
-        // of that subscriber): a message whose event comes after the consume leaves
-        // a pending event, so the wait below returns at once. Consuming first, then
-        // draining, is what makes skipping the drain safe: in a request/response
-        // pattern the answer is usually not there yet, and a drain without an event
-        // would look at every sender's connection for nothing (iceoryx2's receive
-        // scans all of them). A wait that ends without an event (its slice is over,
-        // or a signal interrupted it) drains both subscribers, so even a message
-        // whose notification was lost is found within a slice.
+        // of that subscriber; see [`Pending`]): a message whose event comes after the
+        // consume leaves a pending event, so the wait below returns at once.
+        // Consuming first, then draining, is what makes skipping the drain safe: in a
+        // request/response pattern the answer is usually not there yet, and a drain
+        // without an event would look at every sender's connection for nothing
+        // (iceoryx2's receive scans all of them). A wait that ends without an event
+        // (its slice is over, or a signal interrupted it) drains both subscribers
+        // fully, so even a message whose notification was lost is found within a
+        // slice. The clock is read once per wait, not before a message found without
+        // one: the deadline counts from the first wait (a drain's microseconds later
+        // than the call).
         let mut pending = self.consume_wakeups()?;
         let handle_signals =
             self.node.signal_handling_mode() == SignalHandlingMode::HandleTerminationRequests;
         let mut force_termination_check = false;
+        let mut deadline = None;
+        let mut drained_all = false;
         loop {
-            if handle_signals && (force_termination_check || now >= self.next_termination_check) {
-                self.next_termination_check = now + TERMINATION_CHECK_EVERY;
-                self.check_termination()?;
-            }
             if pending.any() {
+                drained_all |= pending == Pending::BOTH;
                 self.drain(pending)?;
                 if let Some(m) = self.pop_queued() {
                     return Ok(Some(m));
                 }
             }
+            let now = Instant::now();
+            let deadline = *deadline.get_or_insert_with(|| now.checked_add(timeout));
+            if handle_signals && (force_termination_check || now >= self.next_termination_check) {
+                self.next_termination_check = now + TERMINATION_CHECK_EVERY;
+                self.check_termination()?;
+            }
             let left = remaining_at(deadline, now);
             if left.is_zero() {
-                return Ok(None);
+                if drained_all {
+                    return Ok(None);
+                }
+                // Time is up (or was zero): one full look before saying "nothing".
+                pending = Pending::BOTH;
+                continue;
             }
             let slice = if handle_signals {
                 // The signal may hit another thread and not interrupt this
@@ -1420,7 +1451,10 @@ impl<S: Service> Transport for IpcTransport<S> {
                 left
             };
             pending = Pending::default();
-            match self.listener.timed_wait(|e| pending.add(e.id), slice) {
+            match self
+                .listener
+                .timed_wait(|e| pending.add(e.id, e.count), slice)
+            {
                 Ok(_) if pending.any() => force_termination_check = false,
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => {
                     pending = Pending::BOTH;
@@ -1428,7 +1462,6 @@ impl<S: Service> Transport for IpcTransport<S> {
                 }
                 Err(e) => return Err(wait_err(e)),
             }
-            now = Instant::now();
         }
     }
 
