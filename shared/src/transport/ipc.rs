@@ -15,8 +15,11 @@
 //!
 //! plus, for the world's broadcast, `swarm/state` (pub-sub `[u8]`) and
 //! `swarm/state/wake` (event). A sender publishes the sample, then notifies the
-//! receiver's wake service; the receiver blocks on its listener (no spinning),
-//! and after every wake drains the pending events and then both subscribers.
+//! receiver's wake service with the event id of the subscriber it filled (hot or
+//! ctrl); the receiver blocks on its listener (no spinning), consumes the pending
+//! events and then drains the subscribers they name, as many messages from each as
+//! they counted notifications (a wait that ends without an event, and every
+//! `try_recv`, drains both fully).
 //!
 //! # Senders
 //!
