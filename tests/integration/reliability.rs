@@ -186,6 +186,9 @@ fn swarm_coordinator_killed_with_sigkill_resumes_to_the_engine_curve() {
 }
 
 /// A swarm run in which `victim` is SIGKILLed mid-run; returns (curve, stderr, latency).
+/// The run is long enough (T = 100: about 2 s on one core) that the kill, after the
+/// first checkpoint, comes before its end even on a loaded machine (at T = 20 a faster
+/// transport finished it in 0.4 s, sometimes before the kill).
 fn kill_an_agent(tag: &str, policy: &str) -> (String, String, Option<u128>, bool) {
     let s = Scratch::new(tag);
     let run_id = unique(tag);
@@ -198,7 +201,7 @@ fn kill_an_agent(tag: &str, policy: &str) -> (String, String, Option<u128>, bool
         "--episodes",
         "600",
         "--steps",
-        "20",
+        "100",
         "--checkpoint-every",
         "50",
         "--out",
