@@ -10,6 +10,7 @@
 #   scripts/bench.sh checkpoints     # only the checkpoints' cost over the run's length
 #   scripts/bench.sh transport       # only the swarm over iceoryx2 against Zenoh
 #   scripts/bench.sh against DIR     # this build's swarm against another build's (DIR: its target/release)
+#   scripts/bench.sh rounds          # only synchronous rounds in turns against batched rounds
 #
 # Builds with CARGO_TARGET_DIR (default: target). Writes its raw outputs to
 # ${BENCH_OUT:-runs/bench}/.
@@ -146,6 +147,57 @@ bench_against() {
     done
     echo "  (every pair's ratio: $OUT/against.txt)"
 }
+
+# Batched rounds against turns (issue 14: fewer wake-ups per round): the same synchronous
+# swarm (pooled GAPS, T = 50, --seed 1) with `--rounds turns` and `--rounds batched` in
+# turn, pair by pair, at 6, 20 and 70 agents, on one core and spread; episodes/s from the
+# run's own clock (timings.csv); the two curves must be equal; the share of turns the world
+# asked again (its log's `batched rounds` line).
+bench_rounds() {
+    local pairs=3 n place p d r t b l
+    [ "$QUICK" = 1 ] && pairs=1
+    declare -A EP=([6]=400 [20]=100 [70]=20)
+    [ "$QUICK" = 1 ] && EP=([6]=150 [20]=30 [70]=8)
+    echo
+    echo "== synchronous rounds: turns against batched (episodes/s; medians of $pairs pairs run in turn)"
+    printf '%9s %7s %9s %12s %12s %15s %11s %6s\n' placement agents episodes "turns ep/s" "batched ep/s" "batched/turns" rechecked load
+    for place in one-core spread; do
+        for n in 6 20 70; do
+            local ratios="" tr="" br="" share=""
+            l=$(load)
+            for p in $(seq 1 "$pairs"); do
+                for r in turns batched; do
+                    d=$OUT/rounds$n-$place-$r
+                    rm -rf "$d"
+                    "$B/coordinator" swarm --modules "$n" --episodes "${EP[$n]}" --seed 1 --placement "$place" --rounds "$r" --out "$d" >"$d.log" 2>&1
+                done
+                cmp -s "$OUT/rounds$n-$place-turns/curve.csv" "$OUT/rounds$n-$place-batched/curve.csv" ||
+                    echo "  !! the curves of turns and batched rounds differ at $n agents ($place)"
+                t=$(awk -F, '$1=="per_episode"{print 1/$2}' "$OUT/rounds$n-$place-turns/timings.csv")
+                b=$(awk -F, '$1=="per_episode"{print 1/$2}' "$OUT/rounds$n-$place-batched/timings.csv")
+                tr+="$t "
+                br+="$b "
+                ratios+="$(awk -v a="$b" -v b="$t" 'BEGIN{print a/b}') "
+            done
+            share=$(grep -ho 'turns=[0-9]* rechecks=[0-9]*' "$OUT/rounds$n-$place-batched/logs/world-server.log" 2>/dev/null |
+                awk -F'[= ]' '{t+=$2; r+=$4} END{if (t) printf "%.1f%%", 100*r/t; else print "?"}')
+            echo "  $n agents $place, each pair's batched/turns: $ratios" >>"$OUT/rounds.txt"
+            printf '%9s %7d %9d %12.1f %12.1f %15.2f %11s %6s\n' "$place" "$n" "${EP[$n]}" \
+                "$(echo "$tr" | tr ' ' '\n' | grep . | median)" "$(echo "$br" | tr ' ' '\n' | grep . | median)" \
+                "$(echo "$ratios" | tr ' ' '\n' | grep . | median)" "$share" "$l"
+        done
+    done
+    echo "  rechecked: the share of the batched run's turns whose module saw a change before its turn and"
+    echo "  was asked again (each costs a turn's round trip on top of the round's); every pair: $OUT/rounds.txt"
+}
+
+if [ "${1:-}" = rounds ]; then
+    echo "load average at start: $(cut -d" " -f1-3 /proc/loadavg)"
+    cargo build --release --workspace --bins -q
+    load() { cut -d" " -f1 /proc/loadavg; }
+    bench_rounds
+    exit 0
+fi
 
 if [ "${1:-}" = against ]; then
     [ -n "${2:-}" ] || { echo "usage: scripts/bench.sh against DIR (another build's target/release)" >&2; exit 2; }

@@ -43,6 +43,20 @@ impl Learner {
         a
     }
 
+    /// The action for observation `o` at uniform draw `u` (see [`Sampler::sample_at`]),
+    /// not counted: a batched round's proposal may be chosen again before it counts
+    /// ([`Learner::record`]). `act` is `record(o, choose(o, unit(rng)))`.
+    #[inline]
+    pub fn choose(&mut self, o: u32, u: f64) -> usize {
+        self.sampler.sample_at(self.policy.as_dyn(), o, u)
+    }
+
+    /// Counts one step: action `a` taken after observation `o`.
+    #[inline]
+    pub fn record(&mut self, o: u32, a: usize) {
+        self.counts.record(o, a);
+    }
+
     /// Takes the policy of policy file bytes (a checkpoint's, or one handed over) in place
     /// of its own; refuses bytes that do not decode or a policy of another shape. `name`
     /// names the policy in errors.
@@ -122,6 +136,34 @@ mod tests {
 
     /// The learner's table update (with cached probabilities, partial invalidation) gives
     /// bit for bit the parameters of `TablePolicy::gaps_step` with a fresh cache.
+    /// `choose` with the stream's next uniform and `record` are `act`, draw for draw.
+    #[test]
+    fn choose_and_record_are_act() {
+        let policy = || {
+            let mut t = TablePolicy::zeros(ObservationModel::Moore2, 9);
+            for (k, th) in t.theta.iter_mut().enumerate() {
+                *th = ((k * 37) % 11) as f64 / 5.0 - 1.0;
+            }
+            AnyPolicy::Table(t)
+        };
+        let (mut a, mut b) = (
+            Learner::new(policy(), 0.03, 0.7),
+            Learner::new(policy(), 0.03, 0.7),
+        );
+        let (mut ra, mut rb) = (stream(5, Stream::Module(2)), stream(5, Stream::Module(2)));
+        for k in 0..2000u32 {
+            let o = (k * 97) % 256;
+            let x = a.act(o, &mut ra);
+            let u = shared::rng::unit(&mut rb);
+            // a choice for another view first, then the real one with the same draw
+            let _ = b.choose((o + 1) % 256, u);
+            let y = b.choose(o, u);
+            b.record(o, y);
+            assert_eq!(x, y, "step {k}");
+        }
+        assert_eq!(a.episode_counts(), b.episode_counts());
+    }
+
     #[test]
     fn table_update_equals_gaps_step_bit_for_bit() {
         let mut reference = TablePolicy::zeros(ObservationModel::Moore2, 9);

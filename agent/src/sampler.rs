@@ -80,11 +80,19 @@ impl Sampler {
         o: u32,
         rng: &mut R,
     ) -> usize {
+        self.sample_at(policy, o, shared::rng::unit(rng))
+    }
+
+    /// The action [`Sampler::sample`] draws for observation `o` when its uniform draw is
+    /// `u` (in [0, 1)): the same action for the same `u`, whichever observation it is
+    /// applied to (a batched round chooses again with the round's draw).
+    #[inline]
+    pub fn sample_at(&mut self, policy: &dyn Policy, o: u32, u: f64) -> usize {
         self.ensure_row(policy, o);
         let a = self.actions;
         let row = o as usize * a;
         let cdf = &self.cdf[row..row + a];
-        let u = shared::rng::unit(rng) * cdf[a - 1];
+        let u = u * cdf[a - 1];
         // The first k with u < cdf[k]: since the sums never decrease, the number of k with
         // cdf[k] <= u (counted without branches), or the last action if u reaches them all.
         let below: usize = cdf.iter().map(|&c| usize::from(c <= u)).sum();

@@ -138,6 +138,13 @@ enum Command {
         /// `0,2-3`).
         #[arg(long, value_name = "one-core|spread|LIST")]
         placement: Option<coordinator::swarm::placement::Placement>,
+        /// How the world-server plays a synchronous round: `turns` (each module's turn
+        /// is one message to its agent and one answer, in the round's order) or
+        /// `batched` (every module told what it sees at the round's start, asked again
+        /// only if its view changed before its turn: fewer wake-ups); the same curve
+        /// either way (BENCHMARKS.md compares them).
+        #[arg(long, value_name = "turns|batched", default_value_t = world::server::RoundProtocol::Turns)]
+        rounds: world::server::RoundProtocol,
     },
     /// Reproduce one of the seeds' experiments: parallel runs, CSVs and PNG plots.
     Experiment(coordinator::experiment::ExperimentArgs),
@@ -178,6 +185,7 @@ fn run(cli: Cli) -> Result<()> {
             agent_misbehave,
             net,
             placement,
+            rounds,
         } => {
             let mut misbehave = Vec::new();
             for m in &agent_misbehave {
@@ -204,6 +212,7 @@ fn run(cli: Cli) -> Result<()> {
                 misbehave,
                 network: net.network()?,
                 placement,
+                rounds,
                 ..Default::default()
             };
             let summary = coordinator::swarm::run_swarm(&cfg, dir, &opts)?;

@@ -8,6 +8,7 @@ mod experiment;
 mod placement;
 mod protocol;
 mod reliability;
+mod rounds;
 mod stages;
 mod swarm;
 mod zenoh;

@@ -16,6 +16,7 @@ use integration_tests::Scratch;
 use shared::config::RunConfig;
 use std::path::Path;
 use std::time::Duration;
+use world::server::RoundProtocol;
 
 #[derive(Parser)]
 struct Cli {
@@ -312,6 +313,16 @@ pub(crate) fn faulty(
     policy: OnAgentFailure,
     fault: (u32, Fault),
 ) -> (String, Vec<String>) {
+    faulty_with(args, policy, fault, RoundProtocol::Turns)
+}
+
+/// [`faulty`] with synchronous rounds played as `rounds` says.
+pub(crate) fn faulty_with(
+    args: &str,
+    policy: OnAgentFailure,
+    fault: (u32, Fault),
+    rounds: RoundProtocol,
+) -> (String, Vec<String>) {
     let s = Scratch::new("proto-fault");
     let mut opts = if matches!(fault.1, Fault::HangAt(_)) {
         impatient()
@@ -319,6 +330,7 @@ pub(crate) fn faulty(
         options()
     };
     opts.on_agent_failure = policy;
+    opts.rounds = rounds;
     let dir = s.join("out");
     threads(&config(args), &dir, &opts, &[fault]).unwrap_or_else(|e| panic!("{fault:?}: {e:#}"));
     let curve = read(&dir, "curve.csv");
@@ -532,7 +544,10 @@ fn the_world_goes_on_when_an_agent_left() {
                         episode,
                         seq: seq + 1,
                     },
-                    WorldToAgent::ActResult { .. } | WorldToAgent::Contact { .. } => continue,
+                    WorldToAgent::ActResult { .. }
+                    | WorldToAgent::Contact { .. }
+                    | WorldToAgent::RoundStart { .. }
+                    | WorldToAgent::Recheck { .. } => continue,
                 };
                 a.send_hot(Peer::World, &reply.encode())
                     .expect("to the world");

@@ -314,12 +314,20 @@ impl<T: Transport> FaultyTransport<T> {
     fn incoming(&mut self, msg: Option<Incoming>) -> Result<Option<Incoming>, TransportError> {
         if let Some(Incoming::Hot(f)) = &msg {
             match WorldToAgent::decode(f) {
-                Ok(WorldToAgent::YourTurn {
-                    module,
-                    episode,
-                    step,
-                    ..
-                }) if module == self.me() => self.at_turn(episode, step)?,
+                Ok(
+                    WorldToAgent::YourTurn {
+                        module,
+                        episode,
+                        step,
+                        ..
+                    }
+                    | WorldToAgent::RoundStart {
+                        module,
+                        episode,
+                        step,
+                        ..
+                    },
+                ) if module == self.me() => self.at_turn(episode, step)?,
                 Ok(WorldToAgent::Start {
                     module, episode, ..
                 }) if module == self.me() => self.at_turn(episode, 0)?,
@@ -351,7 +359,9 @@ impl<T: Transport> Transport for FaultyTransport<T> {
         if to == Peer::World && frame.kind == kind::ACT && frame.module == self.me() {
             let action = frame.a as u8;
             match frame.b {
-                0 => self.after_act(frame.episode, frame.step, action)?,
+                // a synchronous action: a turn's, a batched round's proposal or its
+                // choice again after a recheck
+                0 | 2 => self.after_act(frame.episode, frame.step, action)?,
                 _ => self.after_async_act(frame.episode, frame.step, action)?,
             }
         }

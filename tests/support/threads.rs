@@ -243,6 +243,7 @@ pub fn swarm_in_threads_with(
     let hub = MemoryHub::new(&layout)?;
     let t = hub.endpoint(Peer::Coordinator)?;
     let mut nodes = ThreadNodes::new(&hub, cfg, opts.agent_timeout, faults);
+    nodes.world_opts.rounds = opts.rounds;
     tweak(&mut nodes);
     let rd = RunDir::create(dir)?;
     let summary = coordinator::swarm::run_swarm_on(cfg, &rd, opts, t, nodes)?;

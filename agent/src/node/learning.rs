@@ -18,6 +18,7 @@ impl<T: Transport> Agent<T> {
         match m {
             CoordinatorToAgent::Welcome => self.welcomed = true,
             CoordinatorToAgent::EpisodeEnd { episode, reward } => {
+                self.settle_round();
                 let counts = self.learner.episode_counts();
                 if self.cfg.learning == Learning::Pooled {
                     self.tell_coordinator(&AgentToCoordinator::Counts {

@@ -9,6 +9,7 @@
 mod agreement;
 mod clock;
 mod learning;
+mod rounds;
 
 use crate::{AnyPolicy, Learner};
 use shared::config::RunConfig;
@@ -92,6 +93,8 @@ pub struct Agent<T> {
     welcomed: bool,
     /// Learning by agreement: the session with the neighbours (`agreement.rs`).
     agreement: agreement::AgreementState,
+    /// A batched round's choice, not counted yet (`rounds.rs`).
+    proposal: Option<rounds::Proposal>,
 }
 
 impl<T: Transport> Agent<T> {
@@ -111,6 +114,7 @@ impl<T: Transport> Agent<T> {
             moved: 0,
             welcomed: false,
             agreement: Default::default(),
+            proposal: None,
         }
     }
 
@@ -230,6 +234,23 @@ impl<T: Transport> Agent<T> {
                     action: a as u8,
                 };
                 self.t.send_hot(Peer::World, &reply.encode())?;
+            }
+            WorldToAgent::RoundStart {
+                module,
+                episode,
+                step,
+                observation,
+                beta,
+            } if module == self.me && (observation as usize) < self.cfg.observation.count() => {
+                self.on_round_start(episode, step, observation, beta)?
+            }
+            WorldToAgent::Recheck {
+                module,
+                episode,
+                step,
+                observation,
+            } if module == self.me && (observation as usize) < self.cfg.observation.count() => {
+                self.on_recheck(episode, step, observation)?
             }
             WorldToAgent::Start {
                 module,

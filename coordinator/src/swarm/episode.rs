@@ -77,6 +77,8 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
         let reward = world::episode::reward(done.sum_x_start, done.sum_x_end, done.modules);
         let mut traffic = EpisodeTraffic {
             episode: e,
+            turn_frames: done.turn_frames,
+            rechecks: done.rechecks,
             ..Default::default()
         };
         if cfg.learning != Learning::Agreement {

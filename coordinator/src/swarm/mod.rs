@@ -85,6 +85,8 @@ pub struct SwarmOptions {
     /// Where the processes run (`None`: the default of the run's mode, see
     /// [`placement`]).
     pub placement: Option<placement::Placement>,
+    /// How the world-server plays synchronous rounds (the curve is the same either way).
+    pub rounds: world::server::RoundProtocol,
 }
 
 impl Default for SwarmOptions {
@@ -101,6 +103,7 @@ impl Default for SwarmOptions {
             misbehave: Vec::new(),
             network: None,
             placement: None,
+            rounds: Default::default(),
         }
     }
 }

@@ -145,6 +145,8 @@ pub fn run_swarm_zenoh(
     let world = vec![
         "--turn-timeout-ms".into(),
         opts.agent_timeout.as_millis().to_string(),
+        "--rounds".into(),
+        opts.rounds.to_string(),
     ];
     let launch = Launch {
         faults: opts.misbehave.clone(),

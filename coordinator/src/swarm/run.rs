@@ -111,6 +111,8 @@ pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<S
     let world = vec![
         "--turn-timeout-ms".into(),
         opts.agent_timeout.as_millis().to_string(),
+        "--rounds".into(),
+        opts.rounds.to_string(),
     ];
     if placed.restricts() {
         // The coordinator's own threads (and the supervisor's, started below) join the

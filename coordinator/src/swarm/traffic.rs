@@ -2,13 +2,14 @@
 //! coordinator's (an episode's reward, the pooled sum), the agents' counters to the
 //! coordinator (pooled learning) and the agents' agreement messages to each other
 //! (learning by agreement, as the agents report them in `Agreed`). In learning by
-//! agreement the coordinator sends none.
+//! agreement the coordinator sends none. Beside them, the world's frames to the agents for
+//! their turns and, in batched rounds, how many turns were asked again.
 
 use crate::output::RunDir;
 use anyhow::Result;
 
 pub const MESSAGES_HEADER: &str =
-    "episode,coordinator_learning,agents_to_coordinator_counts,agent_to_agent,agent_to_agent_bytes";
+    "episode,coordinator_learning,agents_to_coordinator_counts,agent_to_agent,agent_to_agent_bytes,turn_frames,rechecks";
 
 /// One episode's learning messages.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -22,17 +23,23 @@ pub struct EpisodeTraffic {
     /// Agreement messages the agents sent each other, and their bytes.
     pub agent_to_agent: u64,
     pub agent_to_agent_bytes: u64,
+    /// Frames the world sent agents for their turns (synchronous), and the turns of
+    /// batched rounds asked again (`EpisodeDone`).
+    pub turn_frames: u64,
+    pub rechecks: u64,
 }
 
 impl EpisodeTraffic {
     fn row(&self) -> String {
         format!(
-            "{},{},{},{},{}",
+            "{},{},{},{},{},{},{}",
             self.episode,
             self.coordinator_learning,
             self.counts_to_coordinator,
             self.agent_to_agent,
-            self.agent_to_agent_bytes
+            self.agent_to_agent_bytes,
+            self.turn_frames,
+            self.rechecks
         )
     }
 }

@@ -12,6 +12,14 @@ pub enum AgentToWorld {
         step: u32,
         action: u8,
     },
+    /// Synchronous, batched rounds: the action chosen again for the turn (episode, step)
+    /// after a `Recheck` (the uniform of the round's start, the new observation).
+    Rechosen {
+        module: u32,
+        episode: u32,
+        step: u32,
+        action: u8,
+    },
     /// Asynchronous: send me my observation now (`seq` counts the module's requests).
     Observe { module: u32, episode: u32, seq: u32 },
     /// Asynchronous: apply this action now (`seq` as in the matching `Observe`).
@@ -32,6 +40,12 @@ impl AgentToWorld {
                 step,
                 action,
             } => frame(kind::ACT, module, episode, step, u64::from(action), 0),
+            AgentToWorld::Rechosen {
+                module,
+                episode,
+                step,
+                action,
+            } => frame(kind::ACT, module, episode, step, u64::from(action), 2),
             AgentToWorld::Observe {
                 module,
                 episode,
@@ -67,6 +81,12 @@ impl AgentToWorld {
                         seq: f.step,
                         action,
                     },
+                    2 => AgentToWorld::Rechosen {
+                        module: f.module,
+                        episode: f.episode,
+                        step: f.step,
+                        action,
+                    },
                     _ => return Err(DecodeError::OutOfRange("act mode")),
                 })
             }
@@ -82,6 +102,7 @@ impl AgentToWorld {
     pub fn module(&self) -> u32 {
         match *self {
             AgentToWorld::Act { module, .. }
+            | AgentToWorld::Rechosen { module, .. }
             | AgentToWorld::Observe { module, .. }
             | AgentToWorld::ActAsync { module, .. } => module,
         }
@@ -111,6 +132,12 @@ mod tests {
                 episode: 2,
                 seq: 3,
                 action: 0,
+            },
+            AgentToWorld::Rechosen {
+                module: 5,
+                episode: 6,
+                step: 7,
+                action: 4,
             },
         ] {
             assert_eq!(AgentToWorld::decode(&m.encode(), 9), Ok(m));

@@ -17,7 +17,7 @@ use crate::transport::HotFrame;
 use serde::{de::DeserializeOwned, Serialize};
 
 /// Version of the swarm protocol; processes of different versions refuse each other.
-pub const PROTOCOL_VERSION: u16 = 5;
+pub const PROTOCOL_VERSION: u16 = 6;
 
 /// The direction tags of control messages.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -111,6 +111,12 @@ pub mod kind {
     /// World to agent (learning by agreement, at an episode's end): your own eastward
     /// displacement and your living face neighbours.
     pub const CONTACT: u32 = 7;
+    /// World to agent (synchronous, batched rounds): round `step` begins; this is what you
+    /// see now; propose the action you would take.
+    pub const ROUND_START: u32 = 8;
+    /// World to agent (synchronous, batched rounds): your view changed before your turn;
+    /// choose again with the same draw.
+    pub const RECHECK: u32 = 9;
 }
 
 pub(crate) fn frame(kind: u32, module: u32, episode: u32, step: u32, a: u64, b: u64) -> HotFrame {
@@ -193,7 +199,7 @@ mod tests {
         }
 
         #[test]
-        fn hot_decoders_never_panic(kind in 0u32..8, module: u32, episode: u32, step: u32, a: u64, b: u64) {
+        fn hot_decoders_never_panic(kind in 0u32..11, module: u32, episode: u32, step: u32, a: u64, b: u64) {
             let f = frame(kind, module, episode, step, a, b);
             let _ = agent_to_world::AgentToWorld::decode(&f, 9);
             let _ = world_to_agent::WorldToAgent::decode(&f);

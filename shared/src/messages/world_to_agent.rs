@@ -14,6 +14,26 @@ pub enum WorldToAgent {
         observation: u32,
         beta: f64,
     },
+    /// Synchronous, batched rounds (`world::server::RoundProtocol::Batched`): round `step`
+    /// of (episode) begins and this is what you see now; answer with the action you would
+    /// take (`AgentToWorld::Act`), drawn with a fresh uniform that you keep for the round.
+    /// Unless a [`WorldToAgent::Recheck`] follows, it is the action of your turn.
+    RoundStart {
+        module: u32,
+        episode: u32,
+        step: u32,
+        observation: u32,
+        beta: f64,
+    },
+    /// Synchronous, batched rounds: before your turn in (episode, step) other modules
+    /// moved and you now see `observation`; choose again with the uniform you drew at the
+    /// round's start (`AgentToWorld::Rechosen`). The action counted is this one.
+    Recheck {
+        module: u32,
+        episode: u32,
+        step: u32,
+        observation: u32,
+    },
     /// Asynchronous: episode `episode` starts; take `steps` actions on your own clock at
     /// temperature `beta`.
     Start {
@@ -111,6 +131,33 @@ impl WorldToAgent {
                 u64::from(observation),
                 beta.to_bits(),
             ),
+            WorldToAgent::RoundStart {
+                module,
+                episode,
+                step,
+                observation,
+                beta,
+            } => frame(
+                kind::ROUND_START,
+                module,
+                episode,
+                step,
+                u64::from(observation),
+                beta.to_bits(),
+            ),
+            WorldToAgent::Recheck {
+                module,
+                episode,
+                step,
+                observation,
+            } => frame(
+                kind::RECHECK,
+                module,
+                episode,
+                step,
+                u64::from(observation),
+                0,
+            ),
             WorldToAgent::Observation {
                 module,
                 episode,
@@ -163,6 +210,19 @@ impl WorldToAgent {
                 observation: obs()?,
                 beta: f64::from_bits(f.b),
             }),
+            kind::ROUND_START => Ok(WorldToAgent::RoundStart {
+                module: f.module,
+                episode: f.episode,
+                step: f.step,
+                observation: obs()?,
+                beta: f64::from_bits(f.b),
+            }),
+            kind::RECHECK => Ok(WorldToAgent::Recheck {
+                module: f.module,
+                episode: f.episode,
+                step: f.step,
+                observation: obs()?,
+            }),
             kind::OBSERVATION => Ok(WorldToAgent::Observation {
                 module: f.module,
                 episode: f.episode,
@@ -197,6 +257,36 @@ impl WorldToAgent {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn round_frames_round_trip() {
+        for m in [
+            WorldToAgent::RoundStart {
+                module: 3,
+                episode: 7,
+                step: 49,
+                observation: 255,
+                beta: 0.25,
+            },
+            WorldToAgent::Recheck {
+                module: 69,
+                episode: 1,
+                step: 0,
+                observation: 17,
+            },
+        ] {
+            assert_eq!(WorldToAgent::decode(&m.encode()), Ok(m));
+        }
+        let mut f = WorldToAgent::Recheck {
+            module: 0,
+            episode: 0,
+            step: 0,
+            observation: 1,
+        }
+        .encode();
+        f.a = u64::MAX;
+        assert!(WorldToAgent::decode(&f).is_err());
+    }
 
     #[test]
     fn a_contact_frame_round_trips_and_bad_neighbours_are_refused() {

@@ -18,6 +18,12 @@ pub struct EpisodeDone {
     /// Requests and messages the world refused so far in the run (wrong sender, wrong
     /// turn, out of range, undecodable).
     pub refused: u64,
+    /// Synchronous: the frames the world sent agents for their turns (`YourTurn`; in
+    /// batched rounds `RoundStart` and `Recheck`).
+    pub turn_frames: u64,
+    /// Batched rounds: the turns whose module's view changed before its turn, so it was
+    /// asked again (`Recheck`).
+    pub rechecks: u64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

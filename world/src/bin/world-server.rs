@@ -10,7 +10,7 @@ use shared::transport::{IpcTransport, Peer, StateBroadcast, Transport, Transport
 use std::path::PathBuf;
 use std::time::Duration;
 use transport_zenoh::{TransportArgs, ZenohTransport};
-use world::server::{World, WorldOptions};
+use world::server::{RoundProtocol, World, WorldOptions};
 
 #[derive(Parser)]
 #[command(
@@ -49,6 +49,11 @@ struct ServeArgs {
     /// Report an agent that has not answered its turn for this long (ms).
     #[arg(long, default_value_t = 5000)]
     turn_timeout_ms: u64,
+    /// How synchronous rounds are played: `turns` (one turn frame and one answer per
+    /// module, in the round's order) or `batched` (every module told at the round's
+    /// start, asked again only if its view changed before its turn); the same curve.
+    #[arg(long, default_value_t = RoundProtocol::Turns)]
+    rounds: RoundProtocol,
     #[command(flatten)]
     net: TransportArgs,
 }
@@ -81,6 +86,7 @@ fn serve_on<T: Transport + StateBroadcast>(t: T, cfg: RunConfig, args: &ServeArg
     let opts = WorldOptions {
         turn_timeout: Duration::from_millis(args.turn_timeout_ms),
         parent: shared::guard::ParentWatch::this_process(),
+        rounds: args.rounds,
         ..WorldOptions::default()
     };
     let world = World::new(t, cfg, opts)?;

@@ -25,7 +25,10 @@ mod asynchronous;
 mod contact;
 mod control;
 mod refusals;
+mod rounds;
 mod sync;
+
+pub use rounds::RoundProtocol;
 
 use crate::episode::{EpisodeCore, Rules};
 use shared::config::{Execution, RunConfig};
@@ -58,6 +61,8 @@ pub struct WorldOptions {
     pub coordinator_wait: Duration,
     /// The coordinator as this process's parent, if it is.
     pub parent: ParentWatch,
+    /// How synchronous rounds are played (the curve is the same either way).
+    pub rounds: RoundProtocol,
 }
 
 impl Default for WorldOptions {
@@ -66,6 +71,7 @@ impl Default for WorldOptions {
             turn_timeout: Duration::from_millis(5000),
             coordinator_wait: Duration::from_secs(20),
             parent: ParentWatch::none(),
+            rounds: RoundProtocol::default(),
         }
     }
 }
@@ -122,6 +128,9 @@ pub struct World<T> {
     refused_now: u64,
     /// Agents of the swarm (an IGAPS stage may use fewer).
     agents: u32,
+    /// The batched round under way, and what batched rounds cost so far.
+    book: rounds::RoundBook,
+    round_stats: rounds::RoundStats,
 }
 
 impl<T: Transport + StateBroadcast> World<T> {
@@ -138,6 +147,8 @@ impl<T: Transport + StateBroadcast> World<T> {
             refused_now: 0,
             agents,
             cfg,
+            book: Default::default(),
+            round_stats: Default::default(),
         })
     }
 
@@ -194,6 +205,7 @@ impl<T: Transport + StateBroadcast> World<T> {
                         }
                         CoordinatorToWorld::Shutdown => {
                             self.summarize_refusals(None);
+                            self.log_round_stats();
                             if self.refused > 0 {
                                 tracing::warn!(
                                     refused = self.refused,
@@ -228,20 +240,28 @@ impl<T: Transport + StateBroadcast> World<T> {
             });
         }
         self.summarize_refusals(None);
+        let before = self.round_stats;
         match self.cfg.execution {
-            Execution::Sync => self.run_sync(episode, beta)?,
+            Execution::Sync => match self.opts.rounds {
+                RoundProtocol::Turns => self.run_sync(episode, beta)?,
+                RoundProtocol::Batched => self.run_batched(episode, beta)?,
+            },
             Execution::Async => self.run_async(episode, beta)?,
         }
         if self.cfg.learning == shared::config::Learning::Agreement {
             self.tell_contacts(episode)?;
         }
         self.summarize_refusals(Some(episode));
-        self.episode_done(episode)
+        self.episode_done(episode, before)
     }
 
-    /// The report of episode `episode`; fails if the robot did not stay whole (one
-    /// face-connected robot, no module lost).
-    fn episode_done(&self, episode: u32) -> Result<EpisodeDone, WorldError> {
+    /// The report of episode `episode` (`before`: the rounds' costs before it began);
+    /// fails if the robot did not stay whole (one face-connected robot, no module lost).
+    fn episode_done(
+        &self,
+        episode: u32,
+        before: rounds::RoundStats,
+    ) -> Result<EpisodeDone, WorldError> {
         if !self.core.is_whole() {
             return Err(WorldError::Broken(episode));
         }
@@ -255,6 +275,8 @@ impl<T: Transport + StateBroadcast> World<T> {
             failed: tally.failed,
             requests: tally.requests,
             refused: self.refused,
+            turn_frames: self.round_stats.frames - before.frames,
+            rechecks: self.round_stats.rechecks - before.rechecks,
         })
     }
 

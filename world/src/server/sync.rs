@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 /// How a module's turn ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum TurnEnd {
+pub(super) enum TurnEnd {
     /// Its agent acted.
     Acted(u8),
     /// It became inert while the world waited (the coordinator said so, or it stayed
@@ -39,11 +39,16 @@ impl<T: Transport + StateBroadcast> World<T> {
                     if !self.send_to_agent(id, episode, &turn)? {
                         continue;
                     }
+                    self.round_stats.frames += 1;
                     if let TurnEnd::Acted(action) = self.await_act(id, episode, step)? {
                         self.core.apply(id, usize::from(action));
+                        self.round_stats.turns += 1;
                     }
                 }
-                Turn::RoundEnd { step } => self.publish(episode, step),
+                Turn::RoundEnd { step } => {
+                    self.round_stats.rounds += 1;
+                    self.publish(episode, step)
+                }
                 Turn::EpisodeEnd => return Ok(()),
             }
         }
@@ -63,23 +68,33 @@ impl<T: Transport + StateBroadcast> World<T> {
                 }
             }
             if started.elapsed() > self.opts.turn_timeout {
-                let alive = self.t.peer_alive(Peer::Agent(id))?;
-                if !self.t.peer_alive(Peer::Coordinator)? {
-                    return Err(WorldError::AgentSilent {
-                        module: id,
-                        episode,
-                        step,
-                        timeout: self.opts.turn_timeout,
-                        alive,
-                    });
-                }
-                // The coordinator decides (kill and restart, inert, or abort); meanwhile
-                // the module is a passive block.
-                tracing::warn!(id, step, alive, "synchronous turn");
-                self.report_silent(id, episode)?;
-                return Ok(TurnEnd::Inert);
+                return self.turn_timed_out(id, episode, step);
             }
         }
+    }
+
+    /// Module `id` let its turn in (episode, step) pass the timeout: the coordinator
+    /// decides (kill and restart, inert, or abort) and meanwhile the module is a passive
+    /// block; without a coordinator the world stops.
+    pub(super) fn turn_timed_out(
+        &mut self,
+        id: u32,
+        episode: u32,
+        step: u32,
+    ) -> Result<TurnEnd, WorldError> {
+        let alive = self.t.peer_alive(Peer::Agent(id))?;
+        if !self.t.peer_alive(Peer::Coordinator)? {
+            return Err(WorldError::AgentSilent {
+                module: id,
+                episode,
+                step,
+                timeout: self.opts.turn_timeout,
+                alive,
+            });
+        }
+        tracing::warn!(id, step, alive, "synchronous turn");
+        self.report_silent(id, episode)?;
+        Ok(TurnEnd::Inert)
     }
 
     /// One message while module `id`'s action for (episode, step) is awaited: the action,
