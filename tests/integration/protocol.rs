@@ -547,7 +547,8 @@ fn the_world_goes_on_when_an_agent_left() {
                     WorldToAgent::ActResult { .. }
                     | WorldToAgent::Contact { .. }
                     | WorldToAgent::RoundStart { .. }
-                    | WorldToAgent::Recheck { .. } => continue,
+                    | WorldToAgent::Recheck { .. }
+                    | WorldToAgent::Look { .. } => continue,
                 };
                 a.send_hot(Peer::World, &reply.encode())
                     .expect("to the world");

@@ -1,8 +1,11 @@
-//! Batched synchronous rounds (`--rounds batched`, world/src/server/rounds.rs): every
-//! module told what it sees at the round's start, asked again only where its view changed
-//! before its turn. The same curve and parameters as the engine (and the turn-by-turn
-//! protocol), byte for byte, on threads and with the real processes; the faults the
-//! turn-by-turn protocol survives, survived the same way.
+//! Synchronous rounds with fewer wake-ups: batched (`--rounds batched`,
+//! world/src/server/rounds.rs: every module told what it sees at the round's start, asked
+//! again only where its view changed before its turn) and planned (`--rounds plans`,
+//! world/src/server/plans.rs: each module's actions planned for the rounds to come,
+//! asked again only when its view changed or the plan ran out). The same curve and
+//! parameters as the engine (and the turn-by-turn protocol), byte for byte, on threads and
+//! with the real processes; the faults the turn-by-turn protocol survives, survived the
+//! same way.
 
 use crate::protocol::{config, engine, faulty_with, options, params, read, threads, FAULTY};
 use coordinator::swarm::{OnAgentFailure, SwarmOptions};
@@ -10,14 +13,17 @@ use integration_tests::fault::Fault;
 use integration_tests::{run, unique, Scratch};
 use world::server::RoundProtocol;
 
-fn batched() -> SwarmOptions {
+/// The protocols besides turns, each of which must give the turns' results.
+const PROTOCOLS: [RoundProtocol; 2] = [RoundProtocol::Batched, RoundProtocol::Plans];
+
+fn with(rounds: RoundProtocol) -> SwarmOptions {
     SwarmOptions {
-        rounds: RoundProtocol::Batched,
+        rounds,
         ..options()
     }
 }
 
-/// On threads, batched rounds give the engine's curve and parameters: pooled and
+/// On threads, batched and planned rounds give the engine's curve and parameters: pooled and
 /// independent GAPS, LLGAPS, IGAPS's stages (agents joining between stages), a robot of
 /// 20 modules (many rechecks and many proposals that stand).
 #[test]
@@ -43,23 +49,30 @@ fn batched_rounds_on_threads_equal_the_engine() {
             "--algorithm igaps --modules 6 --episodes 90 --steps 20 --seed 3",
             &["curve.csv", "stages.csv"],
         ),
+        (
+            "--modules 4 --episodes 20 --steps 70 --seed 2 --actions async11",
+            &["curve.csv"],
+        ),
     ] {
         let s = Scratch::new("rounds-eq");
         let cfg = config(args);
         engine(&cfg, &s.join("engine"));
-        threads(&cfg, &s.join("swarm"), &batched(), &[]).expect("batched swarm on threads");
-        for f in files {
+        for rounds in PROTOCOLS {
+            let dir = s.join(&format!("swarm-{rounds}"));
+            threads(&cfg, &dir, &with(rounds), &[]).expect("swarm on threads");
+            for f in files {
+                assert_eq!(
+                    read(&dir, f),
+                    read(&s.join("engine"), f),
+                    "{rounds}: {args}: {f}"
+                );
+            }
             assert_eq!(
-                read(&s.join("swarm"), f),
-                read(&s.join("engine"), f),
-                "{args}: {f}"
+                params(&dir, "policy.bin"),
+                params(&s.join("engine"), "policy.bin"),
+                "{rounds}: {args}"
             );
         }
-        assert_eq!(
-            params(&s.join("swarm"), "policy.bin"),
-            params(&s.join("engine"), "policy.bin"),
-            "{args}"
-        );
     }
 }
 
@@ -67,73 +80,80 @@ fn batched_rounds_on_threads_equal_the_engine() {
 /// stale steps and duplicates, garbage, forged orders and counters): the curve is the
 /// engine's. A crash, a hang and a vanished endpoint fail the agent as in turns.
 #[test]
-fn batched_rounds_survive_the_faults_turns_survive() {
+fn batched_and_planned_rounds_survive_the_faults_turns_survive() {
     let s = Scratch::new("rounds-refused");
     let cfg = config(FAULTY);
     engine(&cfg, &s.join("engine"));
     let want = read(&s.join("engine"), "curve.csv");
-    let mut opts = batched();
-    opts.on_agent_failure = OnAgentFailure::Abort;
-    for (i, fault) in [
-        (0, Fault::Garbage),
-        (3, Fault::ClaimId(1)),
-        (0, Fault::ClaimIdLate(3)),
-        (1, Fault::ForgeCtrl(2)),
-        (0, Fault::ForgeCounts(2)),
-        (1, Fault::Flood(60)),
-    ] {
-        let dir = s.join(&format!("{fault:?}"));
-        threads(&cfg, &dir, &opts, &[(i, fault)]).unwrap_or_else(|e| panic!("{fault:?}: {e:#}"));
-        assert_eq!(
-            read(&dir, "curve.csv"),
-            want,
-            "{fault:?}: the curve is untouched"
-        );
-    }
-    for (policy, fault, at, mark) in [
-        (
-            OnAgentFailure::Restart,
-            Fault::CrashAt(12),
-            12,
-            "agent-1-died;agent-1-restarted",
-        ),
-        (
-            OnAgentFailure::Inert,
-            Fault::CrashAt(12),
-            12,
-            "agent-1-died;inert",
-        ),
-        (
-            OnAgentFailure::Restart,
-            Fault::VanishAt(7),
-            7,
-            "agent-1-died;agent-1-restarted",
-        ),
-        (
-            OnAgentFailure::Inert,
-            Fault::HangAt(5),
-            5,
-            "agent-1-died;inert",
-        ),
-    ] {
-        let (curve, marked) = faulty_with(FAULTY, policy, (1, fault), RoundProtocol::Batched);
-        assert_eq!(curve.lines().count(), 21, "{fault:?}: every episode ran");
-        assert_eq!(marked.len(), 1, "{fault:?}: {curve}");
-        assert!(
-            marked[0].starts_with(&format!("{at},")),
-            "{fault:?}: {marked:?}"
-        );
-        assert!(
-            marked[0].ends_with(&format!(",{mark}")),
-            "{fault:?}: {marked:?}"
-        );
+    for rounds in PROTOCOLS {
+        let mut opts = with(rounds);
+        opts.on_agent_failure = OnAgentFailure::Abort;
+        for (i, fault) in [
+            (0, Fault::Garbage),
+            (3, Fault::ClaimId(1)),
+            (0, Fault::ClaimIdLate(3)),
+            (1, Fault::ForgeCtrl(2)),
+            (0, Fault::ForgeCounts(2)),
+            (1, Fault::Flood(60)),
+        ] {
+            let dir = s.join(&format!("{rounds}-{fault:?}"));
+            threads(&cfg, &dir, &opts, &[(i, fault)])
+                .unwrap_or_else(|e| panic!("{rounds}: {fault:?}: {e:#}"));
+            assert_eq!(
+                read(&dir, "curve.csv"),
+                want,
+                "{rounds}: {fault:?}: the curve is untouched"
+            );
+        }
+        for (policy, fault, at, mark) in [
+            (
+                OnAgentFailure::Restart,
+                Fault::CrashAt(12),
+                12,
+                "agent-1-died;agent-1-restarted",
+            ),
+            (
+                OnAgentFailure::Inert,
+                Fault::CrashAt(12),
+                12,
+                "agent-1-died;inert",
+            ),
+            (
+                OnAgentFailure::Restart,
+                Fault::VanishAt(7),
+                7,
+                "agent-1-died;agent-1-restarted",
+            ),
+            (
+                OnAgentFailure::Inert,
+                Fault::HangAt(5),
+                5,
+                "agent-1-died;inert",
+            ),
+        ] {
+            let (curve, marked) = faulty_with(FAULTY, policy, (1, fault), rounds);
+            assert_eq!(
+                curve.lines().count(),
+                21,
+                "{rounds}: {fault:?}: every episode ran"
+            );
+            assert_eq!(marked.len(), 1, "{rounds}: {fault:?}: {curve}");
+            assert!(
+                marked[0].starts_with(&format!("{at},")),
+                "{rounds}: {fault:?}: {marked:?}"
+            );
+            assert!(
+                marked[0].ends_with(&format!(",{mark}")),
+                "{rounds}: {fault:?}: {marked:?}"
+            );
+        }
     }
 }
 
 /// The real binaries with `--rounds batched`: the engine's curve and parameters, and the
 /// run's messages.csv says how many turns were asked again (some, not all).
 #[test]
-fn the_swarm_in_batched_rounds_equals_the_engine() {
+fn the_swarm_in_batched_and_planned_rounds_equals_the_engine() {
     let s = Scratch::new("rounds-bin");
     let args = [
         "--modules",
@@ -146,45 +166,59 @@ fn the_swarm_in_batched_rounds_equals_the_engine() {
         "11",
     ];
     let engine_out = s.join("engine").display().to_string();
-    let swarm_out = s.join("swarm").display().to_string();
-    let run_id = unique("rounds");
     let mut a = vec!["train", "--out", &engine_out];
     a.extend_from_slice(&args);
     run("coordinator", &a).ok();
-    let mut b = vec![
-        "swarm", "--out", &swarm_out, "--run-id", &run_id, "--rounds", "batched",
-    ];
-    b.extend_from_slice(&args);
-    let r = run("coordinator", &b).ok();
-    assert_eq!(
-        read(&s.join("swarm"), "curve.csv"),
-        read(&s.join("engine"), "curve.csv"),
-        "{}",
-        r.stdout()
-    );
-    assert_eq!(
-        params(&s.join("swarm"), "policy.bin"),
-        params(&s.join("engine"), "policy.bin")
-    );
-    // messages.csv: per episode the world's turn frames (a round start per module and
-    // round, and the rechecks) and the rechecks.
-    let text = read(&s.join("swarm"), "messages.csv");
-    let mut lines = text.lines();
-    assert_eq!(
-        lines.next(),
-        Some(coordinator::swarm::traffic::MESSAGES_HEADER)
-    );
-    let (mut frames, mut rechecks) = (0u64, 0u64);
-    for l in lines {
-        let v: Vec<u64> = l.split(',').map(|x| x.parse().expect("a count")).collect();
-        assert_eq!(v[5], 25 * 6 + v[6], "{l}");
-        frames += v[5];
-        rechecks += v[6];
+    let turns = 30 * 25 * 6;
+    for rounds in ["batched", "plans"] {
+        let swarm_out = s.join(rounds).display().to_string();
+        let run_id = unique("rounds");
+        let mut b = vec![
+            "swarm", "--out", &swarm_out, "--run-id", &run_id, "--rounds", rounds,
+        ];
+        b.extend_from_slice(&args);
+        let r = run("coordinator", &b).ok();
+        assert_eq!(
+            read(&s.join(rounds), "curve.csv"),
+            read(&s.join("engine"), "curve.csv"),
+            "{rounds}: {}",
+            r.stdout()
+        );
+        assert_eq!(
+            params(&s.join(rounds), "policy.bin"),
+            params(&s.join("engine"), "policy.bin"),
+            "{rounds}"
+        );
+        // messages.csv: per episode the world's turn frames and the turns asked again.
+        let text = read(&s.join(rounds), "messages.csv");
+        let mut lines = text.lines();
+        assert_eq!(
+            lines.next(),
+            Some(coordinator::swarm::traffic::MESSAGES_HEADER)
+        );
+        let (mut frames, mut rechecks) = (0u64, 0u64);
+        for l in lines {
+            let v: Vec<u64> = l.split(',').map(|x| x.parse().expect("a count")).collect();
+            match rounds {
+                // a round start per module and round, and the rechecks
+                "batched" => assert_eq!(v[5], 25 * 6 + v[6], "{l}"),
+                // a first look per module (a plan covers 30 rounds, the episode has 25),
+                // then one per recheck
+                _ => assert_eq!(v[5], 6 + v[6], "{l}"),
+            }
+            frames += v[5];
+            rechecks += v[6];
+        }
+        assert!(
+            rechecks > 0 && rechecks < turns && frames <= turns + rechecks,
+            "{rounds}: {rechecks} rechecks"
+        );
+        if rounds == "plans" {
+            assert!(
+                frames < turns / 2,
+                "plans: {frames} looks for {turns} turns"
+            );
+        }
+        crate::swarm::assert_nothing_left(&run_id);
     }
-    assert_eq!(frames, 30 * 25 * 6 + rechecks);
-    assert!(
-        rechecks > 0 && rechecks < 30 * 25 * 6,
-        "{rechecks} rechecks"
-    );
-    crate::swarm::assert_nothing_left(&run_id);
 }

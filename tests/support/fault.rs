@@ -326,6 +326,12 @@ impl<T: Transport> FaultyTransport<T> {
                         episode,
                         step,
                         ..
+                    }
+                    | WorldToAgent::Look {
+                        module,
+                        episode,
+                        step,
+                        ..
                     },
                 ) if module == self.me() => self.at_turn(episode, step)?,
                 Ok(WorldToAgent::Start {
@@ -356,6 +362,10 @@ impl<T: Transport> Transport for FaultyTransport<T> {
     fn send_hot(&mut self, to: Peer, frame: &HotFrame) -> Result<(), TransportError> {
         self.alive()?;
         self.inner.send_hot(to, frame)?;
+        if to == Peer::World && frame.kind == kind::PLAN && frame.module == self.me() {
+            // a plan's first action: the turn's
+            self.after_act(frame.episode, frame.step, (frame.a & 0xF) as u8)?;
+        }
         if to == Peer::World && frame.kind == kind::ACT && frame.module == self.me() {
             let action = frame.a as u8;
             match frame.b {

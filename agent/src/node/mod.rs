@@ -9,6 +9,7 @@
 mod agreement;
 mod clock;
 mod learning;
+mod plans;
 mod rounds;
 
 use crate::{AnyPolicy, Learner};
@@ -95,6 +96,8 @@ pub struct Agent<T> {
     agreement: agreement::AgreementState,
     /// A batched round's choice, not counted yet (`rounds.rs`).
     proposal: Option<rounds::Proposal>,
+    /// Planned rounds: the episode's draws and choices, not counted yet (`plans.rs`).
+    plans: plans::Plans,
 }
 
 impl<T: Transport> Agent<T> {
@@ -115,6 +118,7 @@ impl<T: Transport> Agent<T> {
             welcomed: false,
             agreement: Default::default(),
             proposal: None,
+            plans: Default::default(),
         }
     }
 
@@ -251,6 +255,15 @@ impl<T: Transport> Agent<T> {
                 observation,
             } if module == self.me && (observation as usize) < self.cfg.observation.count() => {
                 self.on_recheck(episode, step, observation)?
+            }
+            WorldToAgent::Look {
+                module,
+                episode,
+                step,
+                observation,
+                beta,
+            } if module == self.me && (observation as usize) < self.cfg.observation.count() => {
+                self.on_look(episode, step, observation, beta)?
             }
             WorldToAgent::Start {
                 module,

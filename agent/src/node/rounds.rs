@@ -89,11 +89,12 @@ impl<T: Transport> Agent<T> {
         Ok(self.t.send_hot(Peer::World, &reply.encode())?)
     }
 
-    /// Counts the round's final choice, if one is pending: before a new round and before
-    /// the episode's counters are read.
+    /// Counts the round's final choice, if one is pending (and a planned episode's
+    /// choices): before a new round and before the episode's counters are read.
     pub(super) fn settle_round(&mut self) {
         if let Some(p) = self.proposal.take() {
             self.learner.record(p.observation, p.action);
         }
+        self.settle_plans();
     }
 }

@@ -1,7 +1,65 @@
 //! Agent to world-server (hot path).
 
-use super::{frame, kind, DecodeError};
+use super::{frame, kind, DecodeError, PLAN_ROUNDS};
 use crate::transport::HotFrame;
+
+/// A module's actions for the rounds to come (planned rounds): at most [`PLAN_ROUNDS`],
+/// each below 16.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Plan {
+    len: u8,
+    actions: [u8; PLAN_ROUNDS as usize],
+}
+
+impl Plan {
+    /// At most [`PLAN_ROUNDS`] actions, each below 16; `None` else.
+    pub fn new(actions: &[u8]) -> Option<Plan> {
+        if actions.len() > PLAN_ROUNDS as usize || actions.iter().any(|&a| a >= 16) {
+            return None;
+        }
+        let mut p = Plan {
+            len: actions.len() as u8,
+            actions: [0; PLAN_ROUNDS as usize],
+        };
+        p.actions[..actions.len()].copy_from_slice(actions);
+        Some(p)
+    }
+
+    pub fn as_slice(&self) -> &[u8] {
+        &self.actions[..self.len as usize]
+    }
+
+    /// 16 actions in `a`, 14 in the low 56 bits of `b`, the length in its top byte.
+    fn pack(&self) -> (u64, u64) {
+        let (mut a, mut b) = (0u64, u64::from(self.len) << 56);
+        for (k, &x) in self.as_slice().iter().enumerate() {
+            if k < 16 {
+                a |= u64::from(x) << (4 * k);
+            } else {
+                b |= u64::from(x) << (4 * (k - 16));
+            }
+        }
+        (a, b)
+    }
+
+    fn unpack(a: u64, b: u64) -> Option<Plan> {
+        let len = (b >> 56) as usize;
+        if len > PLAN_ROUNDS as usize {
+            return None;
+        }
+        let actions: Vec<u8> = (0..len)
+            .map(|k| {
+                let w = if k < 16 {
+                    a >> (4 * k)
+                } else {
+                    b >> (4 * (k - 16))
+                };
+                (w & 0xF) as u8
+            })
+            .collect();
+        Plan::new(&actions)
+    }
+}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AgentToWorld {
@@ -19,6 +77,14 @@ pub enum AgentToWorld {
         episode: u32,
         step: u32,
         action: u8,
+    },
+    /// Synchronous, planned rounds: my actions from round `step` of (episode) on, the
+    /// answer to a `Look`.
+    Plan {
+        module: u32,
+        episode: u32,
+        step: u32,
+        plan: Plan,
     },
     /// Asynchronous: send me my observation now (`seq` counts the module's requests).
     Observe { module: u32, episode: u32, seq: u32 },
@@ -46,6 +112,15 @@ impl AgentToWorld {
                 step,
                 action,
             } => frame(kind::ACT, module, episode, step, u64::from(action), 2),
+            AgentToWorld::Plan {
+                module,
+                episode,
+                step,
+                plan,
+            } => {
+                let (a, b) = plan.pack();
+                frame(kind::PLAN, module, episode, step, a, b)
+            }
             AgentToWorld::Observe {
                 module,
                 episode,
@@ -90,6 +165,18 @@ impl AgentToWorld {
                     _ => return Err(DecodeError::OutOfRange("act mode")),
                 })
             }
+            kind::PLAN => {
+                let plan = Plan::unpack(f.a, f.b).ok_or(DecodeError::OutOfRange("plan"))?;
+                if plan.as_slice().iter().any(|&a| usize::from(a) >= actions) {
+                    return Err(DecodeError::OutOfRange("action"));
+                }
+                Ok(AgentToWorld::Plan {
+                    module: f.module,
+                    episode: f.episode,
+                    step: f.step,
+                    plan,
+                })
+            }
             kind::OBSERVE => Ok(AgentToWorld::Observe {
                 module: f.module,
                 episode: f.episode,
@@ -103,6 +190,7 @@ impl AgentToWorld {
         match *self {
             AgentToWorld::Act { module, .. }
             | AgentToWorld::Rechosen { module, .. }
+            | AgentToWorld::Plan { module, .. }
             | AgentToWorld::Observe { module, .. }
             | AgentToWorld::ActAsync { module, .. } => module,
         }
@@ -139,6 +227,22 @@ mod tests {
                 step: 7,
                 action: 4,
             },
+            AgentToWorld::Plan {
+                module: 4,
+                episode: 1,
+                step: 20,
+                plan: Plan::new(&[
+                    8, 0, 3, 1, 2, 4, 5, 6, 7, 8, 8, 8, 8, 8, 8, 8, 1, 2, 3, 4, 5, 6, 7, 8, 0, 1,
+                    2, 3, 4, 5,
+                ])
+                .expect("a plan"),
+            },
+            AgentToWorld::Plan {
+                module: 4,
+                episode: 1,
+                step: 49,
+                plan: Plan::new(&[2]).expect("a plan"),
+            },
         ] {
             assert_eq!(AgentToWorld::decode(&m.encode(), 9), Ok(m));
         }
@@ -153,5 +257,23 @@ mod tests {
             AgentToWorld::decode(&bad, 9),
             Err(DecodeError::OutOfRange("action"))
         );
+        let mut plan = AgentToWorld::Plan {
+            module: 0,
+            episode: 0,
+            step: 0,
+            plan: Plan::new(&[8, 9]).expect("a plan"),
+        }
+        .encode();
+        assert_eq!(
+            AgentToWorld::decode(&plan, 9),
+            Err(DecodeError::OutOfRange("action"))
+        );
+        plan.b = 31 << 56;
+        assert_eq!(
+            AgentToWorld::decode(&plan, 11),
+            Err(DecodeError::OutOfRange("plan"))
+        );
+        assert!(Plan::new(&[16]).is_none());
+        assert!(Plan::new(&[0; 31]).is_none());
     }
 }

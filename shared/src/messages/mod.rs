@@ -117,7 +117,17 @@ pub mod kind {
     /// World to agent (synchronous, batched rounds): your view changed before your turn;
     /// choose again with the same draw.
     pub const RECHECK: u32 = 9;
+    /// World to agent (synchronous, planned rounds): plan your actions from round `step`
+    /// on, as long as you see this.
+    pub const LOOK: u32 = 10;
+    /// Agent to world (synchronous, planned rounds): my actions from round `step` on, for
+    /// as long as I see what you told me.
+    pub const PLAN: u32 = 11;
 }
+
+/// Planned rounds: the rounds one `Plan` frame covers at most (4 bits an action: 16 in the
+/// frame's `a`, 14 in `b` below the count).
+pub const PLAN_ROUNDS: u32 = 30;
 
 pub(crate) fn frame(kind: u32, module: u32, episode: u32, step: u32, a: u64, b: u64) -> HotFrame {
     HotFrame {
@@ -199,7 +209,7 @@ mod tests {
         }
 
         #[test]
-        fn hot_decoders_never_panic(kind in 0u32..11, module: u32, episode: u32, step: u32, a: u64, b: u64) {
+        fn hot_decoders_never_panic(kind in 0u32..13, module: u32, episode: u32, step: u32, a: u64, b: u64) {
             let f = frame(kind, module, episode, step, a, b);
             let _ = agent_to_world::AgentToWorld::decode(&f, 9);
             let _ = world_to_agent::WorldToAgent::decode(&f);

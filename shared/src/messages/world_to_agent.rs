@@ -34,6 +34,18 @@ pub enum WorldToAgent {
         step: u32,
         observation: u32,
     },
+    /// Synchronous, planned rounds (`world::server::RoundProtocol::Plans`): from round
+    /// `step` of (episode) on you see `observation`; answer with your actions for the
+    /// rounds to come (`AgentToWorld::Plan`), each with its round's draw. The world takes
+    /// round r's action at your turn in round r if you still see `observation` then, and
+    /// asks again otherwise (or when the plan runs out).
+    Look {
+        module: u32,
+        episode: u32,
+        step: u32,
+        observation: u32,
+        beta: f64,
+    },
     /// Asynchronous: episode `episode` starts; take `steps` actions on your own clock at
     /// temperature `beta`.
     Start {
@@ -145,6 +157,20 @@ impl WorldToAgent {
                 u64::from(observation),
                 beta.to_bits(),
             ),
+            WorldToAgent::Look {
+                module,
+                episode,
+                step,
+                observation,
+                beta,
+            } => frame(
+                kind::LOOK,
+                module,
+                episode,
+                step,
+                u64::from(observation),
+                beta.to_bits(),
+            ),
             WorldToAgent::Recheck {
                 module,
                 episode,
@@ -217,6 +243,13 @@ impl WorldToAgent {
                 observation: obs()?,
                 beta: f64::from_bits(f.b),
             }),
+            kind::LOOK => Ok(WorldToAgent::Look {
+                module: f.module,
+                episode: f.episode,
+                step: f.step,
+                observation: obs()?,
+                beta: f64::from_bits(f.b),
+            }),
             kind::RECHECK => Ok(WorldToAgent::Recheck {
                 module: f.module,
                 episode: f.episode,
@@ -273,6 +306,13 @@ mod tests {
                 episode: 1,
                 step: 0,
                 observation: 17,
+            },
+            WorldToAgent::Look {
+                module: 2,
+                episode: 8,
+                step: 20,
+                observation: 3,
+                beta: 1.5,
             },
         ] {
             assert_eq!(WorldToAgent::decode(&m.encode()), Ok(m));

@@ -24,6 +24,7 @@ macro_rules! refuse {
 mod asynchronous;
 mod contact;
 mod control;
+mod plans;
 mod refusals;
 mod rounds;
 mod sync;
@@ -131,6 +132,8 @@ pub struct World<T> {
     /// The batched round under way, and what batched rounds cost so far.
     book: rounds::RoundBook,
     round_stats: rounds::RoundStats,
+    /// The modules' plans of a planned episode.
+    plans: plans::PlanBook,
 }
 
 impl<T: Transport + StateBroadcast> World<T> {
@@ -149,6 +152,7 @@ impl<T: Transport + StateBroadcast> World<T> {
             cfg,
             book: Default::default(),
             round_stats: Default::default(),
+            plans: Default::default(),
         })
     }
 
@@ -245,6 +249,7 @@ impl<T: Transport + StateBroadcast> World<T> {
             Execution::Sync => match self.opts.rounds {
                 RoundProtocol::Turns => self.run_sync(episode, beta)?,
                 RoundProtocol::Batched => self.run_batched(episode, beta)?,
+                RoundProtocol::Plans => self.run_planned(episode, beta)?,
             },
             Execution::Async => self.run_async(episode, beta)?,
         }

@@ -24,6 +24,9 @@ pub enum RoundProtocol {
     /// Every module's observation at the round's start, the proposals back in any
     /// order, a recheck only where a module's view changed before its turn.
     Batched,
+    /// Each module's actions planned for the rounds to come under its view, asked again
+    /// only when its view changed or the plan ran out (`plans.rs`).
+    Plans,
 }
 
 impl std::str::FromStr for RoundProtocol {
@@ -33,7 +36,8 @@ impl std::str::FromStr for RoundProtocol {
         match s {
             "turns" => Ok(RoundProtocol::Turns),
             "batched" => Ok(RoundProtocol::Batched),
-            other => Err(format!("`{other}`: expected `turns` or `batched`")),
+            "plans" => Ok(RoundProtocol::Plans),
+            other => Err(format!("`{other}`: expected `turns`, `batched` or `plans`")),
         }
     }
 }
@@ -43,6 +47,7 @@ impl std::fmt::Display for RoundProtocol {
         f.write_str(match self {
             RoundProtocol::Turns => "turns",
             RoundProtocol::Batched => "batched",
+            RoundProtocol::Plans => "plans",
         })
     }
 }
@@ -304,7 +309,11 @@ mod tests {
 
     #[test]
     fn round_protocols_parse_and_print() {
-        for p in [RoundProtocol::Turns, RoundProtocol::Batched] {
+        for p in [
+            RoundProtocol::Turns,
+            RoundProtocol::Batched,
+            RoundProtocol::Plans,
+        ] {
             assert_eq!(p.to_string().parse::<RoundProtocol>(), Ok(p));
         }
         assert!("both".parse::<RoundProtocol>().is_err());
