@@ -10,7 +10,7 @@
 #   scripts/bench.sh checkpoints     # only the checkpoints' cost over the run's length
 #   scripts/bench.sh transport       # only the swarm over iceoryx2 against Zenoh
 #   scripts/bench.sh against DIR     # this build's swarm against another build's (DIR: its target/release)
-#   scripts/bench.sh rounds          # only synchronous rounds in turns against batched rounds
+#   scripts/bench.sh rounds          # only the three ways to play a synchronous round (--rounds)
 #
 # Builds with CARGO_TARGET_DIR (default: target). Writes its raw outputs to
 # ${BENCH_OUT:-runs/bench}/.
@@ -148,47 +148,51 @@ bench_against() {
     echo "  (every pair's ratio: $OUT/against.txt)"
 }
 
-# Batched rounds against turns (issue 14: fewer wake-ups per round): the same synchronous
-# swarm (pooled GAPS, T = 50, --seed 1) with `--rounds turns` and `--rounds batched` in
-# turn, pair by pair, at 6, 20 and 70 agents, on one core and spread; episodes/s from the
-# run's own clock (timings.csv); the two curves must be equal; the share of turns the world
-# asked again (its log's `batched rounds` line).
+# The three ways to play a synchronous round (issue 14: fewer wake-ups per round):
+# the same synchronous swarm (pooled GAPS, T = 50, --seed 1) with `--rounds turns`,
+# `batched` and `plans` in turn, triple by triple, at 6, 20 and 70 agents, on one core and
+# spread; episodes/s from the run's own clock (timings.csv); the curves must be equal;
+# the world's frames for the turns per turn (messages.csv's turn_frames over the turns).
 bench_rounds() {
-    local pairs=3 n place p d r t b l
-    [ "$QUICK" = 1 ] && pairs=1
-    declare -A EP=([6]=400 [20]=100 [70]=20)
-    [ "$QUICK" = 1 ] && EP=([6]=150 [20]=30 [70]=8)
+    local reps=3 n place p d r l
+    [ "$QUICK" = 1 ] && reps=1
+    declare -A EP=([6]=600 [20]=150 [70]=30)
+    [ "$QUICK" = 1 ] && EP=([6]=200 [20]=40 [70]=10)
     echo
-    echo "== synchronous rounds: turns against batched (episodes/s; medians of $pairs pairs run in turn)"
-    printf '%9s %7s %9s %12s %12s %15s %11s %6s\n' placement agents episodes "turns ep/s" "batched ep/s" "batched/turns" rechecked load
+    echo "== synchronous rounds: turns, batched and plans (episodes/s; medians of $reps runs of each, in turn)"
+    printf '%9s %7s %9s %8s %11s %10s %14s %6s\n' placement agents episodes rounds episodes/s "vs turns" "frames/turn" load
     for place in one-core spread; do
         for n in 6 20 70; do
-            local ratios="" tr="" br="" share=""
+            declare -A RATE=() RATIO=()
             l=$(load)
-            for p in $(seq 1 "$pairs"); do
-                for r in turns batched; do
+            for p in $(seq 1 "$reps"); do
+                for r in turns batched plans; do
                     d=$OUT/rounds$n-$place-$r
                     rm -rf "$d"
                     "$B/coordinator" swarm --modules "$n" --episodes "${EP[$n]}" --seed 1 --placement "$place" --rounds "$r" --out "$d" >"$d.log" 2>&1
+                    RATE[$r]+="$(awk -F, '$1=="per_episode"{print 1/$2}' "$d/timings.csv") "
                 done
-                cmp -s "$OUT/rounds$n-$place-turns/curve.csv" "$OUT/rounds$n-$place-batched/curve.csv" ||
-                    echo "  !! the curves of turns and batched rounds differ at $n agents ($place)"
-                t=$(awk -F, '$1=="per_episode"{print 1/$2}' "$OUT/rounds$n-$place-turns/timings.csv")
-                b=$(awk -F, '$1=="per_episode"{print 1/$2}' "$OUT/rounds$n-$place-batched/timings.csv")
-                tr+="$t "
-                br+="$b "
-                ratios+="$(awk -v a="$b" -v b="$t" 'BEGIN{print a/b}') "
+                for r in batched plans; do
+                    cmp -s "$OUT/rounds$n-$place-turns/curve.csv" "$OUT/rounds$n-$place-$r/curve.csv" ||
+                        echo "  !! the curves of turns and $r differ at $n agents ($place)"
+                    RATIO[$r]+="$(awk -F, '$1=="per_episode"{print 1/$2}' "$OUT/rounds$n-$place-$r/timings.csv" |
+                        awk -v t="$(awk -F, '$1=="per_episode"{print 1/$2}' "$OUT/rounds$n-$place-turns/timings.csv")" '{print $1/t}') "
+                done
             done
-            share=$(grep -ho 'turns=[0-9]* rechecks=[0-9]*' "$OUT/rounds$n-$place-batched/logs/world-server.log" 2>/dev/null |
-                awk -F'[= ]' '{t+=$2; r+=$4} END{if (t) printf "%.1f%%", 100*r/t; else print "?"}')
-            echo "  $n agents $place, each pair's batched/turns: $ratios" >>"$OUT/rounds.txt"
-            printf '%9s %7d %9d %12.1f %12.1f %15.2f %11s %6s\n' "$place" "$n" "${EP[$n]}" \
-                "$(echo "$tr" | tr ' ' '\n' | grep . | median)" "$(echo "$br" | tr ' ' '\n' | grep . | median)" \
-                "$(echo "$ratios" | tr ' ' '\n' | grep . | median)" "$share" "$l"
+            for r in turns batched plans; do
+                local per ratio=1
+                per=$(awk -F, -v n="$n" -v e="${EP[$n]}" 'NR>1{f+=$6} END{printf "%.3f", f/(n*e*50)}' "$OUT/rounds$n-$place-$r/messages.csv")
+                [ "$r" != turns ] && ratio=$(echo "${RATIO[$r]}" | tr ' ' '\n' | grep . | median)
+                echo "  $n agents $place $r: episodes/s ${RATE[$r]}; over turns' ${RATIO[$r]:-}" >>"$OUT/rounds.txt"
+                printf '%9s %7d %9d %8s %11.1f %10.2f %14s %6s\n' "$place" "$n" "${EP[$n]}" "$r" \
+                    "$(echo "${RATE[$r]}" | tr ' ' '\n' | grep . | median)" "$ratio" "$per" "$l"
+            done
+            unset RATE RATIO
         done
     done
-    echo "  rechecked: the share of the batched run's turns whose module saw a change before its turn and"
-    echo "  was asked again (each costs a turn's round trip on top of the round's); every pair: $OUT/rounds.txt"
+    echo "  vs turns: the median of each triple's ratio to the turns run beside it; frames/turn: the"
+    echo "  world's frames to the agents for their turns per turn (YourTurn; RoundStart and Recheck; Look);"
+    echo "  every run: $OUT/rounds.txt"
 }
 
 if [ "${1:-}" = rounds ]; then

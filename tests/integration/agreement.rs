@@ -62,7 +62,7 @@ fn in_agreement_the_coordinator_carries_no_learning_message() {
     let pooled = config("--modules 6 --episodes 3 --steps 20 --seed 8");
     threads(&pooled, &s.join("pooled"), &options(), &[]).expect("pooled on threads");
     for r in messages(&s.join("pooled")) {
-        assert_eq!(&r[1..], &[12, 6, 0, 0]);
+        assert_eq!(&r[1..5], &[12, 6, 0, 0]);
     }
 }
 

@@ -472,7 +472,10 @@ fn the_world_goes_on_when_an_agent_left() {
         let world = World::new(
             hub.endpoint(Peer::World).expect("world"),
             cfg.clone(),
-            WorldOptions::default(),
+            WorldOptions {
+                rounds: world::server::RoundProtocol::Turns,
+                ..WorldOptions::default()
+            },
         )
         .expect("world");
         let server = std::thread::spawn(move || world.serve());

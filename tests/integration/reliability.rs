@@ -176,7 +176,7 @@ fn swarm_coordinator_killed_with_sigkill_resumes_to_the_engine_curve() {
         "--modules",
         "4",
         "--episodes",
-        "400",
+        "2000",
         "--steps",
         "20",
         "--seed",
@@ -191,12 +191,14 @@ fn kill_an_agent(tag: &str, policy: &str) -> (String, String, Option<u128>, bool
     let run_id = unique(tag);
     let out = s.join("out");
     let o = out.display().to_string();
+    // Long enough that the kill lands mid-run: planned rounds play 600 of these episodes
+    // in about a third of a second, before the first checkpoint reaches the disk.
     let child = start(&[
         "swarm",
         "--modules",
         "4",
         "--episodes",
-        "600",
+        "3000",
         "--steps",
         "20",
         "--checkpoint-every",
@@ -226,7 +228,7 @@ fn a_killed_agent_becomes_an_inert_block_and_the_run_goes_on() {
     assert!(ok, "{err}");
     eprintln!("inert: detected {latency:?} ms after SIGKILL");
     assert!(latency.is_some_and(|l| l < 2000), "{latency:?} {err}");
-    assert_eq!(curve.lines().count(), 601);
+    assert_eq!(curve.lines().count(), 3001);
     let marked: Vec<&str> = curve
         .lines()
         .filter(|l| !l.ends_with(','))
@@ -247,7 +249,7 @@ fn a_killed_agent_is_restarted_from_its_checkpoint() {
     assert!(ok, "{err}");
     eprintln!("restart: detected {latency:?} ms after SIGKILL");
     assert!(latency.is_some_and(|l| l < 2000), "{latency:?} {err}");
-    assert_eq!(curve.lines().count(), 601);
+    assert_eq!(curve.lines().count(), 3001);
     let marked: Vec<&str> = curve
         .lines()
         .filter(|l| !l.ends_with(','))
@@ -384,7 +386,7 @@ fn a_killed_world_server_stops_the_run_cleanly_and_it_resumes() {
         "--modules",
         "4",
         "--episodes",
-        "300",
+        "1500",
         "--steps",
         "20",
         "--seed",
@@ -480,7 +482,7 @@ fn an_independent_swarm_resumed_after_sigkill_equals_the_engine() {
         "--modules",
         "4",
         "--episodes",
-        "300",
+        "1500",
         "--steps",
         "20",
         "--seed",
@@ -521,12 +523,15 @@ fn a_flooding_agent_is_refused_and_the_curve_is_unchanged() {
     // hot-frame inbox (`hot_buffer_size(5)` = 21 frames) per turn.
     let want = engine_curve_of_misbehaving("rel-flood-ref", "20");
     let t0 = Instant::now();
-    let (clean, cs) = misbehaving("rel-flood-clean", "1=none", "abort", "20");
+    // In turns (one action per turn frame): the flood comes after each of agent 1's
+    // actions. (Planned rounds send an action plan per look, rounds.rs floods them.)
+    let turns = ["--rounds", "turns"];
+    let (clean, cs) = misbehaving_with("rel-flood-clean", "1=none", "abort", "20", &turns);
     let clean_time = t0.elapsed();
     clean.ok();
     assert_eq!(curve(&cs.join("out")), want);
     let t0 = Instant::now();
-    let (r, sc) = misbehaving("rel-flood", "1=flood:200", "abort", "20");
+    let (r, sc) = misbehaving_with("rel-flood", "1=flood:200", "abort", "20", &turns);
     let flood_time = t0.elapsed();
     let r = r.ok();
     eprintln!("flood: clean run {clean_time:?}, with the flooder {flood_time:?}");

@@ -13,8 +13,13 @@ use integration_tests::fault::Fault;
 use integration_tests::{run, unique, Scratch};
 use world::server::RoundProtocol;
 
-/// The protocols besides turns, each of which must give the turns' results.
-const PROTOCOLS: [RoundProtocol; 2] = [RoundProtocol::Batched, RoundProtocol::Plans];
+/// The three protocols (the rest of the suite runs the default, plans), each of which
+/// must give the engine's results.
+const PROTOCOLS: [RoundProtocol; 3] = [
+    RoundProtocol::Turns,
+    RoundProtocol::Batched,
+    RoundProtocol::Plans,
+];
 
 fn with(rounds: RoundProtocol) -> SwarmOptions {
     SwarmOptions {
@@ -23,11 +28,12 @@ fn with(rounds: RoundProtocol) -> SwarmOptions {
     }
 }
 
-/// On threads, batched and planned rounds give the engine's curve and parameters: pooled and
-/// independent GAPS, LLGAPS, IGAPS's stages (agents joining between stages), a robot of
-/// 20 modules (many rechecks and many proposals that stand).
+/// On threads, rounds in turns, batched and planned give the engine's curve and
+/// parameters: pooled and independent GAPS, LLGAPS, IGAPS's stages (agents joining
+/// between stages), a robot of 20 modules (many rechecks and many proposals that stand),
+/// episodes longer than a plan (70 rounds: plans run out) with the eleven actions.
 #[test]
-fn batched_rounds_on_threads_equal_the_engine() {
+fn every_round_protocol_on_threads_equals_the_engine() {
     for (args, files) in [
         (
             "--modules 6 --episodes 60 --steps 30 --seed 3",
@@ -76,11 +82,12 @@ fn batched_rounds_on_threads_equal_the_engine() {
     }
 }
 
-/// What the swarm refuses in turns it refuses in batched rounds (forged names, floods of
-/// stale steps and duplicates, garbage, forged orders and counters): the curve is the
-/// engine's. A crash, a hang and a vanished endpoint fail the agent as in turns.
+/// What the swarm refuses in turns it refuses in batched and planned rounds (forged
+/// names, floods of stale steps and duplicates, garbage, forged orders and counters): the
+/// curve is the engine's. A crash, a hang and a vanished endpoint fail the agent as in
+/// turns.
 #[test]
-fn batched_and_planned_rounds_survive_the_faults_turns_survive() {
+fn every_round_protocol_survives_the_faults() {
     let s = Scratch::new("rounds-refused");
     let cfg = config(FAULTY);
     engine(&cfg, &s.join("engine"));
@@ -150,8 +157,10 @@ fn batched_and_planned_rounds_survive_the_faults_turns_survive() {
     }
 }
 
-/// The real binaries with `--rounds batched`: the engine's curve and parameters, and the
-/// run's messages.csv says how many turns were asked again (some, not all).
+/// The real binaries with `--rounds batched` and `--rounds plans`: the engine's curve and
+/// parameters, and the run's messages.csv says how many frames the world sent for the
+/// turns and how many turns were asked again (some, not all; in plans far fewer frames
+/// than turns).
 #[test]
 fn the_swarm_in_batched_and_planned_rounds_equals_the_engine() {
     let s = Scratch::new("rounds-bin");

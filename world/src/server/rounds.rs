@@ -19,13 +19,14 @@ use std::time::{Duration, Instant};
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum RoundProtocol {
     /// One `YourTurn` and one `Act` per turn, in the round's order.
-    #[default]
     Turns,
     /// Every module's observation at the round's start, the proposals back in any
     /// order, a recheck only where a module's view changed before its turn.
     Batched,
     /// Each module's actions planned for the rounds to come under its view, asked again
-    /// only when its view changed or the plan ran out (`plans.rs`).
+    /// only when its view changed or the plan ran out (`plans.rs`). The default: the
+    /// fastest of the three everywhere it was measured (BENCHMARKS.md).
+    #[default]
     Plans,
 }
 
