@@ -277,6 +277,16 @@ fn an_interrupted_run_on_threads_checkpoints_and_resumes_exactly() {
 
 pub(crate) const FAULTY: &str = "--modules 4 --episodes 20 --steps 20 --seed 9";
 
+/// The faults of [`refused_faults_leave_the_curve_of_the_engine`]: (module, fault).
+pub(crate) const REFUSED_FAULTS: [(u32, Fault); 6] = [
+    (0, Fault::Garbage),
+    (3, Fault::ClaimId(1)),
+    (0, Fault::ClaimIdLate(3)),
+    (1, Fault::ForgeCtrl(2)),
+    (0, Fault::ForgeCounts(2)),
+    (1, Fault::Flood(60)),
+];
+
 /// Faults the swarm refuses leave the curve untouched: undecodable messages, actions in
 /// another module's name (before its turn, and queued for it in the same round),
 /// orders to the world in the coordinator's name, counters in another module's name,
@@ -289,14 +299,7 @@ fn refused_faults_leave_the_curve_of_the_engine() {
     let want = read(&s.join("engine"), "curve.csv");
     let mut opts = options();
     opts.on_agent_failure = OnAgentFailure::Abort;
-    for (i, fault) in [
-        (0, Fault::Garbage),
-        (3, Fault::ClaimId(1)),
-        (0, Fault::ClaimIdLate(3)),
-        (1, Fault::ForgeCtrl(2)),
-        (0, Fault::ForgeCounts(2)),
-        (1, Fault::Flood(60)),
-    ] {
+    for (i, fault) in REFUSED_FAULTS {
         let dir = s.join(&format!("{fault:?}"));
         threads(&cfg, &dir, &opts, &[(i, fault)]).unwrap_or_else(|e| panic!("{fault:?}: {e:#}"));
         assert_eq!(

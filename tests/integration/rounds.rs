@@ -7,7 +7,9 @@
 //! with the real processes; the faults the turn-by-turn protocol survives, survived the
 //! same way.
 
-use crate::protocol::{config, engine, faulty_with, options, params, read, threads, FAULTY};
+use crate::protocol::{
+    config, engine, faulty_with, options, params, read, threads, FAULTY, REFUSED_FAULTS,
+};
 use coordinator::swarm::{OnAgentFailure, SwarmOptions};
 use integration_tests::fault::Fault;
 use integration_tests::{run, unique, Scratch};
@@ -95,14 +97,7 @@ fn every_round_protocol_survives_the_faults() {
     for rounds in PROTOCOLS {
         let mut opts = with(rounds);
         opts.on_agent_failure = OnAgentFailure::Abort;
-        for (i, fault) in [
-            (0, Fault::Garbage),
-            (3, Fault::ClaimId(1)),
-            (0, Fault::ClaimIdLate(3)),
-            (1, Fault::ForgeCtrl(2)),
-            (0, Fault::ForgeCounts(2)),
-            (1, Fault::Flood(60)),
-        ] {
+        for (i, fault) in REFUSED_FAULTS {
             let dir = s.join(&format!("{rounds}-{fault:?}"));
             threads(&cfg, &dir, &opts, &[(i, fault)])
                 .unwrap_or_else(|e| panic!("{rounds}: {fault:?}: {e:#}"));
