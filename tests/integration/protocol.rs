@@ -16,6 +16,7 @@ use integration_tests::Scratch;
 use shared::config::RunConfig;
 use std::path::Path;
 use std::time::Duration;
+use world::server::RoundProtocol;
 
 #[derive(Parser)]
 struct Cli {
@@ -276,6 +277,16 @@ fn an_interrupted_run_on_threads_checkpoints_and_resumes_exactly() {
 
 pub(crate) const FAULTY: &str = "--modules 4 --episodes 20 --steps 20 --seed 9";
 
+/// The faults of [`refused_faults_leave_the_curve_of_the_engine`]: (module, fault).
+pub(crate) const REFUSED_FAULTS: [(u32, Fault); 6] = [
+    (0, Fault::Garbage),
+    (3, Fault::ClaimId(1)),
+    (0, Fault::ClaimIdLate(3)),
+    (1, Fault::ForgeCtrl(2)),
+    (0, Fault::ForgeCounts(2)),
+    (1, Fault::Flood(60)),
+];
+
 /// Faults the swarm refuses leave the curve untouched: undecodable messages, actions in
 /// another module's name (before its turn, and queued for it in the same round),
 /// orders to the world in the coordinator's name, counters in another module's name,
@@ -288,14 +299,7 @@ fn refused_faults_leave_the_curve_of_the_engine() {
     let want = read(&s.join("engine"), "curve.csv");
     let mut opts = options();
     opts.on_agent_failure = OnAgentFailure::Abort;
-    for (i, fault) in [
-        (0, Fault::Garbage),
-        (3, Fault::ClaimId(1)),
-        (0, Fault::ClaimIdLate(3)),
-        (1, Fault::ForgeCtrl(2)),
-        (0, Fault::ForgeCounts(2)),
-        (1, Fault::Flood(60)),
-    ] {
+    for (i, fault) in REFUSED_FAULTS {
         let dir = s.join(&format!("{fault:?}"));
         threads(&cfg, &dir, &opts, &[(i, fault)]).unwrap_or_else(|e| panic!("{fault:?}: {e:#}"));
         assert_eq!(
@@ -312,6 +316,16 @@ pub(crate) fn faulty(
     policy: OnAgentFailure,
     fault: (u32, Fault),
 ) -> (String, Vec<String>) {
+    faulty_with(args, policy, fault, RoundProtocol::Turns)
+}
+
+/// [`faulty`] with synchronous rounds played as `rounds` says.
+pub(crate) fn faulty_with(
+    args: &str,
+    policy: OnAgentFailure,
+    fault: (u32, Fault),
+    rounds: RoundProtocol,
+) -> (String, Vec<String>) {
     let s = Scratch::new("proto-fault");
     let mut opts = if matches!(fault.1, Fault::HangAt(_)) {
         impatient()
@@ -319,6 +333,7 @@ pub(crate) fn faulty(
         options()
     };
     opts.on_agent_failure = policy;
+    opts.rounds = rounds;
     let dir = s.join("out");
     threads(&config(args), &dir, &opts, &[fault]).unwrap_or_else(|e| panic!("{fault:?}: {e:#}"));
     let curve = read(&dir, "curve.csv");
@@ -460,7 +475,10 @@ fn the_world_goes_on_when_an_agent_left() {
         let world = World::new(
             hub.endpoint(Peer::World).expect("world"),
             cfg.clone(),
-            WorldOptions::default(),
+            WorldOptions {
+                rounds: world::server::RoundProtocol::Turns,
+                ..WorldOptions::default()
+            },
         )
         .expect("world");
         let server = std::thread::spawn(move || world.serve());
@@ -532,7 +550,11 @@ fn the_world_goes_on_when_an_agent_left() {
                         episode,
                         seq: seq + 1,
                     },
-                    WorldToAgent::ActResult { .. } | WorldToAgent::Contact { .. } => continue,
+                    WorldToAgent::ActResult { .. }
+                    | WorldToAgent::Contact { .. }
+                    | WorldToAgent::RoundStart { .. }
+                    | WorldToAgent::Recheck { .. }
+                    | WorldToAgent::Look { .. } => continue,
                 };
                 a.send_hot(Peer::World, &reply.encode())
                     .expect("to the world");

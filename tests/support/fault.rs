@@ -314,12 +314,26 @@ impl<T: Transport> FaultyTransport<T> {
     fn incoming(&mut self, msg: Option<Incoming>) -> Result<Option<Incoming>, TransportError> {
         if let Some(Incoming::Hot(f)) = &msg {
             match WorldToAgent::decode(f) {
-                Ok(WorldToAgent::YourTurn {
-                    module,
-                    episode,
-                    step,
-                    ..
-                }) if module == self.me() => self.at_turn(episode, step)?,
+                Ok(
+                    WorldToAgent::YourTurn {
+                        module,
+                        episode,
+                        step,
+                        ..
+                    }
+                    | WorldToAgent::RoundStart {
+                        module,
+                        episode,
+                        step,
+                        ..
+                    }
+                    | WorldToAgent::Look {
+                        module,
+                        episode,
+                        step,
+                        ..
+                    },
+                ) if module == self.me() => self.at_turn(episode, step)?,
                 Ok(WorldToAgent::Start {
                     module, episode, ..
                 }) if module == self.me() => self.at_turn(episode, 0)?,
@@ -348,10 +362,16 @@ impl<T: Transport> Transport for FaultyTransport<T> {
     fn send_hot(&mut self, to: Peer, frame: &HotFrame) -> Result<(), TransportError> {
         self.alive()?;
         self.inner.send_hot(to, frame)?;
+        if to == Peer::World && frame.kind == kind::PLAN && frame.module == self.me() {
+            // a plan's first action: the turn's
+            self.after_act(frame.episode, frame.step, (frame.a & 0xF) as u8)?;
+        }
         if to == Peer::World && frame.kind == kind::ACT && frame.module == self.me() {
             let action = frame.a as u8;
             match frame.b {
-                0 => self.after_act(frame.episode, frame.step, action)?,
+                // a synchronous action: a turn's, a batched round's proposal or its
+                // choice again after a recheck
+                0 | 2 => self.after_act(frame.episode, frame.step, action)?,
                 _ => self.after_async_act(frame.episode, frame.step, action)?,
             }
         }
