@@ -361,7 +361,8 @@ for n in 6 70; do
             (fixed < 0 ? "  (a negative fixed cost: the two runs saw different loads; no figure)" : "") }'
 done
 echo "  fixed: RunEpisode, EpisodeDone and the agents' learning messages (EpisodeEnd, Counts, PooledUpdate, Updated)"
-echo "  and the update itself; us/turn: what one more turn costs (YourTurn, act, Act, apply)"
+echo "  and the update itself; us/turn: what one more turn costs (the swarm's default rounds, --rounds plans:"
+echo "  a planned action taken with no message, or a Look and its Plan when the module's view changed)"
 echo
 echo "== targets (one core)"
 verdict() { awk -v v="$1" -v t="$2" -v dir="$3" 'BEGIN{ ok = (dir == "min") ? v >= t : v <= t; print (ok ? "met" : "NOT met") }'; }
