@@ -14,7 +14,6 @@ use shared::messages::agent_to_world::{AgentToWorld, Plan};
 use shared::messages::world_to_agent::WorldToAgent;
 use shared::messages::PLAN_ROUNDS;
 use shared::transport::{Incoming, StateBroadcast, Transport};
-use std::time::{Duration, Instant};
 
 /// Every module's plan.
 #[derive(Clone, Debug, Default)]
@@ -122,18 +121,9 @@ impl<T: Transport + StateBroadcast> World<T> {
     }
 
     fn await_plan(&mut self, id: u32, episode: u32, step: u32) -> Result<TurnEnd, WorldError> {
-        let started = Instant::now();
-        loop {
-            if let Some(msg) = self.t.recv(Duration::from_millis(200))? {
-                match self.take_plan_message(msg, episode, Some(id))? {
-                    TurnEnd::Waiting => {}
-                    end => return Ok(end),
-                }
-            }
-            if started.elapsed() > self.opts.turn_timeout {
-                return self.turn_timed_out(id, episode, step);
-            }
-        }
+        self.await_turn(id, episode, step, |w, msg| {
+            w.take_plan_message(msg, episode, Some(id))
+        })
     }
 
     /// Every message already in the inbox at a round's end.

@@ -13,7 +13,6 @@ use crate::episode::Turn;
 use shared::messages::agent_to_world::AgentToWorld;
 use shared::messages::world_to_agent::WorldToAgent;
 use shared::transport::{Incoming, StateBroadcast, Transport};
-use std::time::{Duration, Instant};
 
 /// How a synchronous round is played over the transport.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -194,24 +193,20 @@ impl<T: Transport + StateBroadcast> World<T> {
     /// Waits until module `id`'s answer for (episode, step) is in, keeping the other
     /// modules' proposals that come meanwhile; refuses and counts anything else.
     fn await_answer(&mut self, id: u32, episode: u32, step: u32) -> Result<TurnEnd, WorldError> {
-        let started = Instant::now();
-        loop {
-            if let Some(a) = self.book.answer[id as usize] {
-                return Ok(TurnEnd::Acted(a));
-            }
-            if self.core.is_inert(id) {
-                return Ok(TurnEnd::Inert);
-            }
-            if let Some(msg) = self.t.recv(Duration::from_millis(200))? {
-                if self.take_answer(msg, id, episode, step)? == TurnEnd::Inert {
-                    return Ok(TurnEnd::Inert);
-                }
-                continue;
-            }
-            if started.elapsed() > self.opts.turn_timeout {
-                return self.turn_timed_out(id, episode, step);
-            }
+        if self.core.is_inert(id) {
+            return Ok(TurnEnd::Inert);
         }
+        let answered =
+            |w: &Self| w.book.answer[id as usize].map_or(TurnEnd::Waiting, TurnEnd::Acted);
+        if let end @ TurnEnd::Acted(_) = answered(self) {
+            return Ok(end);
+        }
+        self.await_turn(id, episode, step, |w, msg| {
+            match w.take_answer(msg, id, episode, step)? {
+                TurnEnd::Inert => Ok(TurnEnd::Inert),
+                _ => Ok(answered(w)),
+            }
+        })
     }
 
     /// One message while the round (episode, step) is under way and module `id`'s answer

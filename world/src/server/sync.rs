@@ -57,12 +57,27 @@ impl<T: Transport + StateBroadcast> World<T> {
     /// Waits for module `id`'s action for (episode, step); refuses and counts any other
     /// request (another id speaking out of turn, a stale step, a bad action).
     fn await_act(&mut self, id: u32, episode: u32, step: u32) -> Result<TurnEnd, WorldError> {
+        self.await_turn(id, episode, step, |w, msg| {
+            w.take_act(msg, id, episode, step)
+        })
+    }
+
+    /// Waits while module `id`'s turn in (episode, step) is undecided: every message goes
+    /// to `take` until it says how the turn ended; past the turn timeout the module is
+    /// reported silent. Every round protocol waits here.
+    pub(super) fn await_turn(
+        &mut self,
+        id: u32,
+        episode: u32,
+        step: u32,
+        mut take: impl FnMut(&mut Self, Incoming) -> Result<TurnEnd, WorldError>,
+    ) -> Result<TurnEnd, WorldError> {
         let started = Instant::now();
         loop {
             // The turn timeout is checked after every message too, not only when the
             // inbox is quiet: a flood from other agents must not hide a silent one.
             if let Some(msg) = self.t.recv(Duration::from_millis(200))? {
-                let end = self.take_act(msg, id, episode, step)?;
+                let end = take(self, msg)?;
                 if end != TurnEnd::Waiting {
                     return Ok(end);
                 }
