@@ -17,8 +17,16 @@ impl<T: Transport> Agent<T> {
         let me = self.me;
         match m {
             CoordinatorToAgent::Welcome => self.welcomed = true,
-            CoordinatorToAgent::EpisodeEnd { episode, reward } => {
-                self.settle_round();
+            CoordinatorToAgent::EpisodeEnd {
+                episode,
+                reward,
+                views,
+            } => {
+                if views.is_empty() {
+                    self.settle_round();
+                } else {
+                    self.settle_played(&views);
+                }
                 let counts = self.learner.episode_counts();
                 if self.cfg.learning == Learning::Pooled {
                     self.tell_coordinator(&AgentToCoordinator::Counts {

@@ -98,6 +98,8 @@ pub struct Agent<T> {
     proposal: Option<rounds::Proposal>,
     /// Planned rounds: the episode's draws and choices, not counted yet (`plans.rs`).
     plans: plans::Plans,
+    /// Planned rounds: the views the module saw, for its tables (`plans.rs`).
+    seen: plans::Seen,
 }
 
 impl<T: Transport> Agent<T> {
@@ -119,6 +121,7 @@ impl<T: Transport> Agent<T> {
             agreement: Default::default(),
             proposal: None,
             plans: Default::default(),
+            seen: Default::default(),
         }
     }
 

@@ -95,8 +95,14 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
     /// coordinator's watch yet: the transport can know first); any other failure is
     /// returned once all were tried.
     pub(super) fn tell_agents(&mut self, msg: &CoordinatorToAgent) -> Result<()> {
+        let bytes = encode(Direction::CoordinatorToAgent, msg);
+        self.tell_each_agent(|_| bytes.clone())
+    }
+
+    /// As [`Driver::tell_agents`], agent `i` hearing the encoded message `bytes_for(i)`.
+    pub(super) fn tell_each_agent(&mut self, bytes_for: impl Fn(u32) -> Vec<u8>) -> Result<()> {
         let mut first_failure = None;
-        for (i, e) in self.send_to_living(msg) {
+        for (i, e) in self.send_to_living(bytes_for) {
             if e.is_absent_peer() {
                 self.gone(i, &format!("its endpoint was gone ({e})"))?;
             } else {
@@ -113,20 +119,20 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
     /// Tells every living agent to stop; one that cannot hear it is logged (at a run's
     /// end, or before a world-server restart, an agent already gone is no failure).
     pub(super) fn shutdown_agents(&mut self) {
-        for (i, e) in self.send_to_living(&CoordinatorToAgent::Shutdown) {
+        let bytes = encode(Direction::CoordinatorToAgent, &CoordinatorToAgent::Shutdown);
+        for (i, e) in self.send_to_living(|_| bytes.clone()) {
             tracing::debug!(module = i, error = %e, "shutdown not delivered to agent {i}");
         }
     }
 
-    /// Sends `msg` to every living agent; the sends that failed.
-    fn send_to_living(&mut self, msg: &CoordinatorToAgent) -> Vec<(u32, TransportError)> {
-        let bytes = encode(Direction::CoordinatorToAgent, msg);
+    /// Sends every living agent `i` the bytes `bytes_for(i)`; the sends that failed.
+    fn send_to_living(&mut self, bytes_for: impl Fn(u32) -> Vec<u8>) -> Vec<(u32, TransportError)> {
         let living: Vec<u32> = self.living().collect();
         living
             .into_iter()
             .filter_map(|i| {
                 self.t
-                    .send_ctrl(Peer::Agent(i), &bytes)
+                    .send_ctrl(Peer::Agent(i), &bytes_for(i))
                     .err()
                     .map(|e| (i, e))
             })
@@ -240,6 +246,7 @@ mod tests {
         d.tell_agents(&CoordinatorToAgent::EpisodeEnd {
             episode: 0,
             reward: 1.0,
+            views: Vec::new(),
         })
         .expect("agent 0's absence is a failure of agent 0 only");
         assert!(d.is_dead(0));

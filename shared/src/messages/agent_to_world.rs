@@ -1,7 +1,57 @@
-//! Agent to world-server (hot path).
+//! Agent to world-server: the hot path's frames, and planned rounds' [`Table`] (control).
 
 use super::{frame, kind, DecodeError, PLAN_ROUNDS};
 use crate::transport::HotFrame;
+use serde::{Deserialize, Serialize};
+
+/// Planned rounds: a module's plans for every view in `views`, from round `from` on, sent
+/// as the answer to a `Look` (control: it is larger than a hot frame). The plan of
+/// `views[i]` is `actions[i * rounds .. (i + 1) * rounds]`, its action of round `from + k`
+/// at index `k`, each drawn with its round's uniform. `views` is strictly increasing and
+/// holds the looked-at view; the world takes a plan at any of the module's turns the table
+/// covers while the module sees that plan's view, and reports each turn's view at the
+/// episode's end (so the agent counts what was played).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Table {
+    pub module: u32,
+    pub episode: u32,
+    pub from: u32,
+    pub rounds: u32,
+    pub views: Vec<u16>,
+    pub actions: Vec<u8>,
+}
+
+impl Table {
+    /// Checks the table's shape: `rounds` rounds, increasing views below `observations`,
+    /// as many actions as views times rounds, each below `action_count`.
+    pub fn validate(&self, observations: usize, action_count: usize) -> Result<(), String> {
+        if self.views.windows(2).any(|w| w[0] >= w[1]) {
+            return Err("views not strictly increasing".into());
+        }
+        if self.views.last().is_some_and(|&v| usize::from(v) >= observations) {
+            return Err(format!("a view beyond the {observations} observations"));
+        }
+        if self.actions.len() != self.views.len() * self.rounds as usize {
+            return Err(format!(
+                "{} actions for {} views of {} rounds",
+                self.actions.len(),
+                self.views.len(),
+                self.rounds
+            ));
+        }
+        if self.actions.iter().any(|&a| usize::from(a) >= action_count) {
+            return Err(format!("an action beyond the {action_count} actions"));
+        }
+        Ok(())
+    }
+
+    /// The plan of view `v`, if the table has one.
+    pub fn plan_of(&self, v: u16) -> Option<&[u8]> {
+        let i = self.views.binary_search(&v).ok()?;
+        let r = self.rounds as usize;
+        self.actions.get(i * r..(i + 1) * r)
+    }
+}
 
 /// A module's actions for the rounds to come (planned rounds): at most [`PLAN_ROUNDS`],
 /// each below 16.
@@ -194,6 +244,51 @@ impl AgentToWorld {
             | AgentToWorld::Observe { module, .. }
             | AgentToWorld::ActAsync { module, .. } => module,
         }
+    }
+}
+
+#[cfg(test)]
+mod table_tests {
+    use super::*;
+    use crate::messages::{decode, encode, Direction};
+
+    fn table() -> Table {
+        Table {
+            module: 3,
+            episode: 7,
+            from: 10,
+            rounds: 2,
+            views: vec![4, 9, 200],
+            actions: vec![0, 1, 2, 3, 8, 0],
+        }
+    }
+
+    #[test]
+    fn a_table_round_trips_and_finds_its_plans() {
+        let t = table();
+        let back: Table = decode(Direction::AgentToWorld, &encode(Direction::AgentToWorld, &t))
+            .expect("decodes");
+        assert_eq!(back, t);
+        assert_eq!(t.validate(256, 9), Ok(()));
+        assert_eq!(t.plan_of(9), Some(&[2, 3][..]));
+        assert_eq!(t.plan_of(200), Some(&[8, 0][..]));
+        assert_eq!(t.plan_of(5), None);
+    }
+
+    #[test]
+    fn a_misshapen_table_is_refused() {
+        let mut t = table();
+        t.views = vec![9, 4, 200];
+        assert!(t.validate(256, 9).is_err(), "views out of order");
+        let mut t = table();
+        t.views = vec![4, 9, 256];
+        assert!(t.validate(256, 9).is_err(), "view out of range");
+        let mut t = table();
+        t.actions.pop();
+        assert!(t.validate(256, 9).is_err(), "too few actions");
+        let mut t = table();
+        t.actions[4] = 9;
+        assert!(t.validate(256, 9).is_err(), "action out of range");
     }
 }
 

@@ -15,8 +15,15 @@ pub enum CoordinatorToAgent {
     /// Answer to the agent's `Hello`.
     Welcome,
     /// The episode ended with this reward. Independent learners update from their own
-    /// counters and answer `Updated`; pooled learners answer `Counts`.
-    EpisodeEnd { episode: u32, reward: f64 },
+    /// counters and answer `Updated`; pooled learners answer `Counts`. In planned rounds
+    /// with tables, `views` is the module's view at each round (`messages::NO_TURN`
+    /// where it had no turn), as the world played them: the agent counts its turns from
+    /// it. Empty otherwise.
+    EpisodeEnd {
+        episode: u32,
+        reward: f64,
+        views: Vec<u16>,
+    },
     /// Pooled learning: the sum of every module's counters; apply the update with it.
     PooledUpdate {
         episode: u32,

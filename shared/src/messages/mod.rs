@@ -17,7 +17,7 @@ use crate::transport::HotFrame;
 use serde::{de::DeserializeOwned, Serialize};
 
 /// Version of the swarm protocol; processes of different versions refuse each other.
-pub const PROTOCOL_VERSION: u16 = 6;
+pub const PROTOCOL_VERSION: u16 = 7;
 
 /// The direction tags of control messages.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -29,6 +29,9 @@ pub enum Direction {
     WorldToCoordinator = 4,
     /// Learning by agreement, between face neighbours.
     AgentToAgent = 5,
+    /// Planned rounds: an agent's table of plans, one per view
+    /// ([`agent_to_world::Table`]).
+    AgentToWorld = 6,
 }
 
 /// A message that cannot be decoded.
@@ -129,6 +132,16 @@ pub mod kind {
 /// frame's `a`, 14 in `b` below the count).
 pub const PLAN_ROUNDS: u32 = 30;
 
+/// Planned rounds: the rounds one [`agent_to_world::Table`] covers at most.
+pub const TABLE_ROUNDS: u32 = 100;
+
+/// Planned rounds: the actions one [`agent_to_world::Table`] holds at most (its views times
+/// its rounds); an agent that knows more views sends the ones it saw most often.
+pub const TABLE_MAX_ACTIONS: usize = 16 * 1024;
+
+/// A view-report entry for a round in which the module had no turn (it was inert).
+pub const NO_TURN: u16 = u16::MAX;
+
 pub(crate) fn frame(kind: u32, module: u32, episode: u32, step: u32, a: u64, b: u64) -> HotFrame {
     HotFrame {
         kind,
@@ -158,8 +171,12 @@ pub fn layout_for(
     // An agreement message: at most every observation's row, 5 bytes of varint and one
     // f64 per action each.
     let agree = observations * (5 + 8 * actions);
-    let layout =
-        crate::transport::SwarmLayout::new(run_id, modules, 4096 + counts.max(policy).max(agree));
+    // Planned rounds: an agent's table (one byte an action, three of varint a view) and
+    // the world's report of every module's view at every round (three bytes each).
+    let table = TABLE_MAX_ACTIONS + 3 * observations.min(TABLE_MAX_ACTIONS);
+    let views = 3 * modules as usize * cfg.steps as usize;
+    let largest = counts.max(policy).max(agree).max(table).max(views);
+    let layout = crate::transport::SwarmLayout::new(run_id, modules, 4096 + largest);
     if cfg.learning == crate::config::Learning::Agreement {
         layout.with_routes(crate::transport::Routes::Mesh)
     } else {
@@ -206,6 +223,7 @@ mod tests {
             let _ = decode::<coordinator_to_world::CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes);
             let _ = decode::<world_to_coordinator::WorldToCoordinator>(Direction::WorldToCoordinator, &bytes);
             let _ = decode::<agent_to_agent::AgentToAgent>(Direction::AgentToAgent, &bytes);
+            let _ = decode::<agent_to_world::Table>(Direction::AgentToWorld, &bytes);
         }
 
         #[test]

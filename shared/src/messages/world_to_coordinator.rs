@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 /// What an episode did, as the world-server saw it (its reward: `world::episode::reward`).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeDone {
     pub episode: u32,
     pub modules: u32,
@@ -24,6 +24,11 @@ pub struct EpisodeDone {
     /// Batched rounds: the turns whose module's view changed before its turn, so it was
     /// asked again (`Recheck`).
     pub rechecks: u64,
+    /// Planned rounds with tables: every module's view at each of its turns, module by
+    /// module, round by round (`messages::NO_TURN` for a round without its turn); the
+    /// coordinator hands each agent its part with `EpisodeEnd`. Empty when no agent sent a
+    /// table (other round protocols, learning by agreement).
+    pub views: Vec<u16>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -263,7 +263,7 @@ impl<T: Transport + StateBroadcast> World<T> {
     /// The report of episode `episode` (`before`: the rounds' costs before it began);
     /// fails if the robot did not stay whole (one face-connected robot, no module lost).
     fn episode_done(
-        &self,
+        &mut self,
         episode: u32,
         before: rounds::RoundStats,
     ) -> Result<EpisodeDone, WorldError> {
@@ -282,6 +282,7 @@ impl<T: Transport + StateBroadcast> World<T> {
             refused: self.refused,
             turn_frames: self.round_stats.frames - before.frames,
             rechecks: self.round_stats.rechecks - before.rechecks,
+            views: self.played_views(),
         })
     }
 

@@ -1,43 +1,106 @@
 //! The synchronous episode in planned rounds: at a module's first turn the world tells it
-//! what it sees (`Look`) and the agent answers with its actions for the rounds to come
-//! (`Plan`, up to [`PLAN_ROUNDS`]), each drawn with that round's uniform. At each later
-//! turn the world takes the round's planned action if the module still sees what the plan
-//! was made for, and looks again when its view changed or the plan ran out. The turns, the
-//! draws, the counters and the curve are those of the turn-by-turn protocol (`sync.rs`),
-//! draw for draw; a module's agent is woken only when its view changed since its last
-//! plan (and once every [`PLAN_ROUNDS`] rounds), not at every turn.
+//! what it sees (`Look`) and the agent answers with its actions for the rounds to come,
+//! each drawn with that round's uniform: for that view alone (`Plan`, a hot frame, up to
+//! [`PLAN_ROUNDS`]) or for every view it knows (`Table`, a control message, up to
+//! [`TABLE_ROUNDS`]). At each later turn the world takes the round's planned action for
+//! what the module sees now, if it holds a plan of that view covering the round, and looks
+//! again otherwise. The turns, the draws, the counters and the curve are those of the
+//! turn-by-turn protocol (`sync.rs`), draw for draw; a module's agent is woken only when
+//! it sees a view it has no plan for. With tables, the world reports each module's view at
+//! each round with the episode's end (`EpisodeDone::views`), so that the agent counts the
+//! plans that were played.
 
 use super::sync::TurnEnd;
 use super::{World, WorldError};
 use crate::episode::Turn;
-use shared::messages::agent_to_world::{AgentToWorld, Plan};
+use shared::messages::agent_to_world::{AgentToWorld, Plan, Table};
 use shared::messages::world_to_agent::WorldToAgent;
-use shared::messages::PLAN_ROUNDS;
-use shared::transport::{Incoming, StateBroadcast, Transport};
+use shared::messages::{decode, direction_of, Direction, NO_TURN, PLAN_ROUNDS, TABLE_ROUNDS};
+use shared::transport::{Incoming, Peer, StateBroadcast, Transport};
 
-/// Every module's plan.
+/// Every module's plans, and the episode's views.
 #[derive(Clone, Debug, Default)]
 pub(super) struct PlanBook {
-    plans: Vec<Option<Held>>,
-    /// The look awaiting its plan: (module, round).
-    awaiting: Option<(u32, u32)>,
-    /// The plan that answered it.
-    answer: Option<Plan>,
+    books: Vec<Book>,
+    /// The look awaiting its answer: (module, round, view).
+    awaiting: Option<(u32, u32, u16)>,
+    /// The answer that came.
+    answer: Option<Answer>,
+    /// Each module's view at each round, module by module (`NO_TURN`: no turn).
+    views: Vec<u16>,
+    /// Whether a table was taken this episode (the views are then reported).
+    tabled: bool,
 }
 
-/// A module's plan: the view it holds for and the rounds it covers.
+#[derive(Clone, Debug)]
+enum Answer {
+    Plan(Plan),
+    Table(Table),
+}
+
+/// One module's plans, by view.
+#[derive(Clone, Debug, Default)]
+struct Book {
+    /// Sorted by view.
+    entries: Vec<Entry>,
+    actions: Vec<u8>,
+}
+
+/// The plan of one view: the rounds `from..from + len`, its actions at `at..at + len`.
 #[derive(Clone, Copy, Debug)]
-struct Held {
-    observation: u32,
+struct Entry {
+    view: u16,
     from: u32,
-    plan: Plan,
+    len: u32,
+    at: u32,
 }
 
-impl Held {
-    /// The action of round `step` if the plan covers it.
-    fn action(&self, step: u32) -> Option<u8> {
-        let k = step.checked_sub(self.from)? as usize;
-        self.plan.as_slice().get(k).copied()
+impl Book {
+    fn clear(&mut self) {
+        self.entries.clear();
+        self.actions.clear();
+    }
+
+    /// The planned action of round `step` under `view`, if a plan covers it.
+    fn action(&self, view: u16, step: u32) -> Option<u8> {
+        let i = self.entries.binary_search_by_key(&view, |e| e.view).ok()?;
+        let e = self.entries[i];
+        let k = step.checked_sub(e.from).filter(|&k| k < e.len)?;
+        self.actions.get((e.at + k) as usize).copied()
+    }
+
+    /// Whether some plan still covers round `step` (a look then means a new view).
+    fn covers(&self, step: u32) -> bool {
+        self.entries
+            .iter()
+            .any(|e| step >= e.from && step - e.from < e.len)
+    }
+
+    /// Takes `actions` as the plan of `view` from round `from` (in place of its old one).
+    fn put(&mut self, view: u16, from: u32, actions: &[u8]) {
+        let entry = Entry {
+            view,
+            from,
+            len: actions.len() as u32,
+            at: self.actions.len() as u32,
+        };
+        self.actions.extend_from_slice(actions);
+        match self.entries.binary_search_by_key(&view, |e| e.view) {
+            Ok(i) => self.entries[i] = entry,
+            Err(i) => self.entries.insert(i, entry),
+        }
+    }
+
+    /// Takes a table in place of every plan held.
+    fn take_table(&mut self, t: &Table) {
+        self.clear();
+        self.actions.extend_from_slice(&t.actions);
+        self.entries.extend(t.views.iter().enumerate().map(|(i, &view)| Entry {
+            view,
+            from: t.from,
+            len: t.rounds,
+            at: i as u32 * t.rounds,
+        }));
     }
 }
 
@@ -46,34 +109,37 @@ impl<T: Transport + StateBroadcast> World<T> {
     pub(super) fn run_planned(&mut self, episode: u32, beta: f64) -> Result<(), WorldError> {
         self.core.begin();
         let n = self.core.modules() as usize;
-        self.plans.plans.clear();
-        self.plans.plans.resize(n, None);
+        let steps = self.cfg.steps as usize;
+        let p = &mut self.plans;
+        p.books.resize_with(n.max(p.books.len()), Book::default);
+        p.books.iter_mut().for_each(Book::clear);
+        p.views.clear();
+        p.views.resize(n * steps, NO_TURN);
+        p.tabled = false;
         loop {
             match self.core.next_turn() {
                 Turn::Act { module: id, step } => {
-                    let now = self.core.observe(id);
-                    let held = self.plans.plans[id as usize];
-                    let planned = held
-                        .filter(|h| h.observation == now)
-                        .and_then(|h| h.action(step));
-                    let action = match planned {
+                    // Every observation model has fewer than 2^16 views.
+                    let now = self.core.observe(id) as u16;
+                    let book = &self.plans.books[id as usize];
+                    let action = match book.action(now, step) {
                         Some(a) => a,
                         None => {
-                            if held.and_then(|h| h.action(step)).is_some() {
+                            if book.covers(step) {
                                 self.round_stats.rechecks += 1;
                             }
-                            let Some(plan) = self.look(id, episode, step, now, beta)? else {
-                                self.plans.plans[id as usize] = None;
+                            if !self.look(id, episode, step, now, beta)? {
+                                self.plans.books[id as usize].clear();
                                 continue;
-                            };
-                            self.plans.plans[id as usize] = Some(Held {
-                                observation: now,
-                                from: step,
-                                plan,
-                            });
-                            plan.as_slice()[0]
+                            }
+                            match self.plans.books[id as usize].action(now, step) {
+                                Some(a) => a,
+                                // A taken answer always plans the looked-at view.
+                                None => continue,
+                            }
                         }
                     };
+                    self.plans.views[id as usize * steps + step as usize] = now;
                     self.core.apply(id, usize::from(action));
                     self.round_stats.turns += 1;
                 }
@@ -89,35 +155,54 @@ impl<T: Transport + StateBroadcast> World<T> {
         }
     }
 
-    /// Tells module `id` what it sees from round `step` on and waits for its plan; `None`
-    /// if it became inert.
+    /// The views of the episode just played, if the agents need them (a table was taken).
+    pub(super) fn played_views(&mut self) -> Vec<u16> {
+        if std::mem::take(&mut self.plans.tabled) {
+            std::mem::take(&mut self.plans.views)
+        } else {
+            Vec::new()
+        }
+    }
+
+    /// Tells module `id` what it sees from round `step` on and waits for its plan or its
+    /// table, which its book then holds; `false` if it became inert.
     fn look(
         &mut self,
         id: u32,
         episode: u32,
         step: u32,
-        observation: u32,
+        observation: u16,
         beta: f64,
-    ) -> Result<Option<Plan>, WorldError> {
+    ) -> Result<bool, WorldError> {
         let msg = WorldToAgent::Look {
             module: id,
             episode,
             step,
-            observation,
+            observation: u32::from(observation),
             beta,
         };
         if !self.send_to_agent(id, episode, &msg)? {
-            return Ok(None);
+            return Ok(false);
         }
         self.round_stats.frames += 1;
-        self.plans.awaiting = Some((id, step));
+        self.plans.awaiting = Some((id, step, observation));
         self.plans.answer = None;
         let end = self.await_plan(id, episode, step);
         self.plans.awaiting = None;
-        match end? {
-            TurnEnd::Acted(_) => Ok(self.plans.answer.take()),
-            _ => Ok(None),
+        let answer = self.plans.answer.take();
+        if !matches!(end?, TurnEnd::Acted(_)) {
+            return Ok(false);
         }
+        let book = &mut self.plans.books[id as usize];
+        match answer {
+            Some(Answer::Plan(plan)) => book.put(observation, step, plan.as_slice()),
+            Some(Answer::Table(t)) => {
+                book.take_table(&t);
+                self.plans.tabled = true;
+            }
+            None => return Ok(false),
+        }
+        Ok(true)
     }
 
     fn await_plan(&mut self, id: u32, episode: u32, step: u32) -> Result<TurnEnd, WorldError> {
@@ -152,24 +237,29 @@ impl<T: Transport + StateBroadcast> World<T> {
                     step,
                     plan,
                 }) if e == episode
-                    && self.plans.awaiting == Some((module, step))
+                    && self.plans.awaiting.is_some_and(|(m, s, _)| (m, s) == (module, step))
                     && self.plans.answer.is_none()
                     // as many rounds as are left, up to PLAN_ROUNDS
                     && plan.as_slice().len()
                         == PLAN_ROUNDS.min(self.cfg.steps.saturating_sub(step)) as usize =>
                 {
-                    self.plans.answer = Some(plan);
+                    self.plans.answer = Some(Answer::Plan(plan));
                     return Ok(TurnEnd::Acted(0));
                 }
                 other => {
                     refuse!(self, ?other, "request refused: not the plan awaited");
                 }
             },
+            Incoming::Ctrl(bytes) if direction_of(&bytes) == Some(Direction::AgentToWorld as u8) => {
+                if self.take_table(&bytes, episode) {
+                    return Ok(TurnEnd::Acted(0));
+                }
+            }
             Incoming::Ctrl(_) if !self.sent_by_the_coordinator() => {}
             Incoming::Ctrl(bytes) => {
                 if let Some(m) = self.control_mid_episode(&bytes)? {
-                    if let Some(slot) = self.plans.plans.get_mut(m as usize) {
-                        *slot = None;
+                    if let Some(book) = self.plans.books.get_mut(m as usize) {
+                        book.clear();
                     }
                     if awaited == Some(m) {
                         return Ok(TurnEnd::Inert);
@@ -178,5 +268,44 @@ impl<T: Transport + StateBroadcast> World<T> {
             }
         }
         Ok(TurnEnd::Waiting)
+    }
+
+    /// An agent's table: taken as the awaited answer if it is one (its sender's, for the
+    /// look awaited, well formed, planning the looked-at view); refused and counted else.
+    fn take_table(&mut self, bytes: &[u8], episode: u32) -> bool {
+        let sender = self.t.last_sender();
+        let t: Table = match decode(Direction::AgentToWorld, bytes) {
+            Ok(t) => t,
+            Err(e) => {
+                refuse!(self, ?sender, error = %e, "table refused: it does not decode");
+                return false;
+            }
+        };
+        let Some((m, s, view)) = self.plans.awaiting else {
+            refuse!(self, ?sender, module = t.module, "table refused: no look awaits it");
+            return false;
+        };
+        let rounds = TABLE_ROUNDS.min(self.cfg.steps.saturating_sub(s));
+        let why = if sender != Some(Peer::Agent(t.module)) {
+            Some("its sender is not that module's agent".to_string())
+        } else if (t.module, t.episode, t.from) != (m, episode, s) || self.plans.answer.is_some()
+        {
+            Some("not the answer to the look awaited".to_string())
+        } else if t.rounds != rounds {
+            Some(format!("{} rounds, {rounds} expected", t.rounds))
+        } else if let Err(e) = t.validate(self.cfg.observation.count(), self.cfg.actions.count())
+        {
+            Some(e)
+        } else if t.plan_of(view).is_none() {
+            Some("no plan of the looked-at view".to_string())
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            refuse!(self, ?sender, module = t.module, episode = t.episode, step = t.from, "table refused: {why}");
+            return false;
+        }
+        self.plans.answer = Some(Answer::Table(t));
+        true
     }
 }
