@@ -61,6 +61,11 @@ fn every_round_protocol_on_threads_equals_the_engine() {
             "--modules 4 --episodes 20 --steps 70 --seed 2 --actions async11",
             &["curve.csv"],
         ),
+        // longer than a table (TABLE_ROUNDS): a second table mid-episode
+        (
+            "--modules 5 --episodes 8 --steps 130 --seed 6",
+            &["curve.csv"],
+        ),
     ] {
         let s = Scratch::new("rounds-eq");
         let cfg = config(args);
@@ -84,8 +89,61 @@ fn every_round_protocol_on_threads_equals_the_engine() {
     }
 }
 
+/// In planned rounds an agent answers an episode's first look with the plans of every view
+/// it saw (a table), so once its module has seen the views of its walk the world looks
+/// again only at new ones: a look per module and episode, and few more. Learning by
+/// agreement (no view report at the episode's end) plans view by view.
+#[test]
+fn planned_rounds_look_again_only_at_views_never_seen() {
+    let s = Scratch::new("rounds-tables");
+    let looks = |args: &str, dir: &str| -> Vec<u64> {
+        let dir = s.join(dir);
+        threads(&config(args), &dir, &with(RoundProtocol::Plans), &[]).expect("swarm on threads");
+        let m = read(&dir, "messages.csv");
+        let mut lines = m.lines();
+        let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+        let col = header
+            .iter()
+            .position(|&h| h == "turn_frames")
+            .expect("a turn_frames column");
+        lines
+            .map(|l| {
+                l.split(',')
+                    .nth(col)
+                    .expect("a field")
+                    .parse()
+                    .expect("a count")
+            })
+            .collect()
+    };
+    let args = "--modules 6 --episodes 60 --steps 30 --seed 3";
+    let tabled = looks(args, "pooled");
+    assert_eq!(tabled.len(), 60);
+    assert!(
+        tabled.iter().all(|&f| f >= 6),
+        "a look per module at least: {tabled:?}"
+    );
+    let late: u64 = tabled[40..].iter().sum();
+    assert!(
+        late < 20 * 6 * 2,
+        "the last 20 episodes look less than twice per module: {tabled:?}"
+    );
+    assert!(
+        tabled[0] > 12,
+        "the first episode still looks at every new view: {tabled:?}"
+    );
+    let by_view = looks(&format!("{args} --learning agreement"), "agreement");
+    let late_by_view: u64 = by_view[40..].iter().sum();
+    assert!(
+        late_by_view > 3 * late,
+        "without tables a look at every new view: {by_view:?} against {tabled:?}"
+    );
+}
+
 /// What the swarm refuses in turns it refuses in batched and planned rounds (forged
-/// names, floods of stale steps and duplicates, garbage, forged orders and counters): the
+/// names, floods of stale steps and duplicates, garbage, forged orders and counters; in
+/// planned rounds also tables in another module's name, of the wrong length, without the
+/// looked-at view, undecodable: an empty table taken would skip the module's turn): the
 /// curve is the engine's. A crash, a hang and a vanished endpoint fail the agent as in
 /// turns.
 #[test]

@@ -20,7 +20,7 @@
 //! drops; in a process it is a crash).
 
 use shared::messages::agent_to_coordinator::AgentToCoordinator;
-use shared::messages::agent_to_world::AgentToWorld;
+use shared::messages::agent_to_world::{AgentToWorld, Table};
 use shared::messages::coordinator_to_world::CoordinatorToWorld;
 use shared::messages::world_to_agent::WorldToAgent;
 use shared::messages::{decode, encode, kind, Direction, PROTOCOL_VERSION};
@@ -235,6 +235,40 @@ impl<T: Transport> FaultyTransport<T> {
         Ok(())
     }
 
+    /// Misbehaviour just before the agent sends its table `t` (planned rounds): the same
+    /// table in another module's name (`ClaimId`), or misshapen and undecodable ones
+    /// (`Garbage`). The world refuses them all and takes the real one.
+    fn before_table(&mut self, t: &Table) -> Result<(), TransportError> {
+        let mut bad = Vec::new();
+        match self.fault {
+            Fault::ClaimId(k) if k != self.me() => bad.push(Table {
+                module: k,
+                ..t.clone()
+            }),
+            Fault::Garbage => {
+                bad.push(Table {
+                    rounds: t.rounds + 1,
+                    ..t.clone()
+                });
+                bad.push(Table {
+                    views: Vec::new(),
+                    actions: Vec::new(),
+                    ..t.clone()
+                });
+                let mut v = vec![Direction::AgentToWorld as u8];
+                v.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
+                v.extend_from_slice(&[0xff; 4]);
+                self.inner.send_ctrl(Peer::World, &v)?;
+            }
+            _ => {}
+        }
+        for b in bad {
+            self.inner
+                .send_ctrl(Peer::World, &encode(Direction::AgentToWorld, &b))?;
+        }
+        Ok(())
+    }
+
     /// Misbehaviour right after the agent's own synchronous action `action` for
     /// (`e`, `step`).
     fn after_act(&mut self, e: u32, step: u32, action: u8) -> Result<(), TransportError> {
@@ -381,6 +415,15 @@ impl<T: Transport> Transport for FaultyTransport<T> {
     fn send_ctrl(&mut self, to: Peer, bytes: &[u8]) -> Result<(), TransportError> {
         self.alive()?;
         let me = self.me();
+        if to == Peer::World {
+            if let Ok(t) = decode::<Table>(Direction::AgentToWorld, bytes) {
+                self.before_table(&t)?;
+                self.inner.send_ctrl(to, bytes)?;
+                // a table's first action: the turn's (the looked-at view's may differ)
+                let first = t.actions.first().copied().unwrap_or(0);
+                return self.after_act(t.episode, t.from, first);
+            }
+        }
         if let (Fault::CrashAgreeing(k), Peer::Agent(_)) = (self.fault, to) {
             use shared::messages::agent_to_agent::AgentToAgent;
             if let Ok(AgentToAgent::Agree(m)) = decode(Direction::AgentToAgent, bytes) {

@@ -138,7 +138,11 @@ impl<T: Transport> Agent<T> {
         let draws = &self.plans.draws[from as usize..end as usize];
         let mut actions = Vec::with_capacity(views.len() * draws.len());
         for &v in &views {
-            actions.extend(draws.iter().map(|&u| self.learner.choose(u32::from(v), u) as u8));
+            actions.extend(
+                draws
+                    .iter()
+                    .map(|&u| self.learner.choose(u32::from(v), u) as u8),
+            );
         }
         self.plans.table_end = end;
         let table = Table {
@@ -163,7 +167,12 @@ impl<T: Transport> Agent<T> {
                 continue;
             }
             let Some(&u) = draws.get(r).filter(|u| !u.is_nan() && usize::from(v) < obs) else {
-                tracing::warn!(module = self.me, round = r, view = v, "a reported turn without its draw; not counted");
+                tracing::warn!(
+                    module = self.me,
+                    round = r,
+                    view = v,
+                    "a reported turn without its draw; not counted"
+                );
                 continue;
             };
             let a = self.learner.choose(u32::from(v), u);
@@ -179,5 +188,30 @@ impl<T: Transport> Agent<T> {
             self.learner.record(o, usize::from(a));
         }
         self.plans.draws.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_table_holds_the_views_seen_most_often_and_the_one_looked_at() {
+        let mut s = Seen::default();
+        for (v, n) in [(5, 3), (9, 1), (2, 7), (40, 2)] {
+            for _ in 0..n {
+                s.saw(v);
+            }
+        }
+        assert_eq!(s.table_views(11, 50), vec![2, 5, 9, 11, 40]);
+        assert_eq!(
+            s.table_views(9, 50),
+            vec![2, 5, 9, 40],
+            "the looked-at view once"
+        );
+        // room for three views of this many rounds: the look's and the two most seen
+        let rounds = (TABLE_MAX_ACTIONS / 3) as u32;
+        assert_eq!(s.table_views(11, rounds), vec![2, 5, 11]);
+        assert_eq!(s.table_views(40, rounds), vec![2, 5, 40]);
     }
 }

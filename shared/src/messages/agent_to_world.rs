@@ -28,7 +28,11 @@ impl Table {
         if self.views.windows(2).any(|w| w[0] >= w[1]) {
             return Err("views not strictly increasing".into());
         }
-        if self.views.last().is_some_and(|&v| usize::from(v) >= observations) {
+        if self
+            .views
+            .last()
+            .is_some_and(|&v| usize::from(v) >= observations)
+        {
             return Err(format!("a view beyond the {observations} observations"));
         }
         if self.actions.len() != self.views.len() * self.rounds as usize {
@@ -266,8 +270,11 @@ mod table_tests {
     #[test]
     fn a_table_round_trips_and_finds_its_plans() {
         let t = table();
-        let back: Table = decode(Direction::AgentToWorld, &encode(Direction::AgentToWorld, &t))
-            .expect("decodes");
+        let back: Table = decode(
+            Direction::AgentToWorld,
+            &encode(Direction::AgentToWorld, &t),
+        )
+        .expect("decodes");
         assert_eq!(back, t);
         assert_eq!(t.validate(256, 9), Ok(()));
         assert_eq!(t.plan_of(9), Some(&[2, 3][..]));

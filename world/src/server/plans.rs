@@ -44,6 +44,9 @@ struct Book {
     /// Sorted by view.
     entries: Vec<Entry>,
     actions: Vec<u8>,
+    /// Whether the plans came with a table this episode. Without one the agent counts the
+    /// choices of its looks (no view report), so a look's plan replaces every other.
+    tabled: bool,
 }
 
 /// The plan of one view: the rounds `from..from + len`, its actions at `at..at + len`.
@@ -59,6 +62,7 @@ impl Book {
     fn clear(&mut self) {
         self.entries.clear();
         self.actions.clear();
+        self.tabled = false;
     }
 
     /// The planned action of round `step` under `view`, if a plan covers it.
@@ -76,8 +80,12 @@ impl Book {
             .any(|e| step >= e.from && step - e.from < e.len)
     }
 
-    /// Takes `actions` as the plan of `view` from round `from` (in place of its old one).
+    /// Takes `actions` as the plan of `view` from round `from` (in place of its old one;
+    /// in place of all, without a table).
     fn put(&mut self, view: u16, from: u32, actions: &[u8]) {
+        if !self.tabled {
+            self.clear();
+        }
         let entry = Entry {
             view,
             from,
@@ -95,12 +103,14 @@ impl Book {
     fn take_table(&mut self, t: &Table) {
         self.clear();
         self.actions.extend_from_slice(&t.actions);
-        self.entries.extend(t.views.iter().enumerate().map(|(i, &view)| Entry {
-            view,
-            from: t.from,
-            len: t.rounds,
-            at: i as u32 * t.rounds,
-        }));
+        self.entries
+            .extend(t.views.iter().enumerate().map(|(i, &view)| Entry {
+                view,
+                from: t.from,
+                len: t.rounds,
+                at: i as u32 * t.rounds,
+            }));
+        self.tabled = true;
     }
 }
 
@@ -250,7 +260,9 @@ impl<T: Transport + StateBroadcast> World<T> {
                     refuse!(self, ?other, "request refused: not the plan awaited");
                 }
             },
-            Incoming::Ctrl(bytes) if direction_of(&bytes) == Some(Direction::AgentToWorld as u8) => {
+            Incoming::Ctrl(bytes)
+                if direction_of(&bytes) == Some(Direction::AgentToWorld as u8) =>
+            {
                 if self.take_table(&bytes, episode) {
                     return Ok(TurnEnd::Acted(0));
                 }
@@ -282,19 +294,22 @@ impl<T: Transport + StateBroadcast> World<T> {
             }
         };
         let Some((m, s, view)) = self.plans.awaiting else {
-            refuse!(self, ?sender, module = t.module, "table refused: no look awaits it");
+            refuse!(
+                self,
+                ?sender,
+                module = t.module,
+                "table refused: no look awaits it"
+            );
             return false;
         };
         let rounds = TABLE_ROUNDS.min(self.cfg.steps.saturating_sub(s));
         let why = if sender != Some(Peer::Agent(t.module)) {
             Some("its sender is not that module's agent".to_string())
-        } else if (t.module, t.episode, t.from) != (m, episode, s) || self.plans.answer.is_some()
-        {
+        } else if (t.module, t.episode, t.from) != (m, episode, s) || self.plans.answer.is_some() {
             Some("not the answer to the look awaited".to_string())
         } else if t.rounds != rounds {
             Some(format!("{} rounds, {rounds} expected", t.rounds))
-        } else if let Err(e) = t.validate(self.cfg.observation.count(), self.cfg.actions.count())
-        {
+        } else if let Err(e) = t.validate(self.cfg.observation.count(), self.cfg.actions.count()) {
             Some(e)
         } else if t.plan_of(view).is_none() {
             Some("no plan of the looked-at view".to_string())
@@ -302,10 +317,51 @@ impl<T: Transport + StateBroadcast> World<T> {
             None
         };
         if let Some(why) = why {
-            refuse!(self, ?sender, module = t.module, episode = t.episode, step = t.from, "table refused: {why}");
+            refuse!(
+                self,
+                ?sender,
+                module = t.module,
+                episode = t.episode,
+                step = t.from,
+                "table refused: {why}"
+            );
             return false;
         }
         self.plans.answer = Some(Answer::Table(t));
         true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_book_plays_the_plan_of_the_view_seen() {
+        let mut b = Book::default();
+        b.take_table(&Table {
+            module: 0,
+            episode: 0,
+            from: 4,
+            rounds: 3,
+            views: vec![2, 7],
+            actions: vec![1, 2, 3, 4, 5, 6],
+        });
+        assert_eq!(b.action(2, 4), Some(1));
+        assert_eq!(b.action(7, 6), Some(6));
+        assert_eq!(b.action(7, 7), None, "past the table");
+        assert_eq!(b.action(7, 3), None, "before it");
+        assert_eq!(b.action(3, 5), None, "a view it has no plan of");
+        assert!(b.covers(6) && !b.covers(7));
+        // a new view's plan joins the table's
+        b.put(3, 5, &[8, 8]);
+        assert_eq!(b.action(3, 6), Some(8));
+        assert_eq!(b.action(2, 5), Some(2));
+        // without a table a look's plan replaces every other
+        b.clear();
+        b.put(2, 0, &[1, 1]);
+        b.put(7, 1, &[5]);
+        assert_eq!(b.action(2, 1), None);
+        assert_eq!(b.action(7, 1), Some(5));
     }
 }
