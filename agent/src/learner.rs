@@ -51,6 +51,12 @@ impl Learner {
         self.sampler.sample_at(self.policy.as_dyn(), o, u)
     }
 
+    /// [`Learner::choose`] for observation `o` at every draw of `draws`, appended to `out`.
+    pub fn choose_all(&mut self, o: u32, draws: &[f64], out: &mut Vec<u8>) {
+        self.sampler
+            .sample_row_at(self.policy.as_dyn(), o, draws, out)
+    }
+
     /// Counts one step: action `a` taken after observation `o`.
     #[inline]
     pub fn record(&mut self, o: u32, a: usize) {

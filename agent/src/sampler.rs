@@ -98,11 +98,46 @@ impl Sampler {
         let below: usize = cdf.iter().map(|&c| usize::from(c <= u)).sum();
         below.min(a - 1)
     }
+
+    /// [`Sampler::sample_at`] for observation `o` at each draw of `draws`, in order, the
+    /// actions appended to `out` (a planned round's table: one row, many draws).
+    pub fn sample_row_at(&mut self, policy: &dyn Policy, o: u32, draws: &[f64], out: &mut Vec<u8>) {
+        self.ensure_row(policy, o);
+        let a = self.actions;
+        let row = o as usize * a;
+        let cdf = &self.cdf[row..row + a];
+        let total = cdf[a - 1];
+        out.extend(draws.iter().map(|&u| {
+            let u = u * total;
+            let below: usize = cdf.iter().map(|&c| usize::from(c <= u)).sum();
+            // An action set has at most 11 actions.
+            below.min(a - 1) as u8
+        }));
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_row_of_draws_is_each_draw_sampled() {
+        let mut p = TablePolicy::zeros(ObservationModel::Moore2, 9);
+        for (k, th) in p.theta.iter_mut().enumerate() {
+            *th = ((k * 31) % 7) as f64 / 3.0 - 1.0;
+        }
+        let mut s = Sampler::new(256, 9, 1.3);
+        let mut r = stream(4, Stream::Module(1));
+        let draws: Vec<f64> = (0..500).map(|_| shared::rng::unit(&mut r)).collect();
+        for o in [0, 17, 255] {
+            let mut row = vec![7];
+            s.sample_row_at(&p, o, &draws, &mut row);
+            let each: Vec<u8> = std::iter::once(7)
+                .chain(draws.iter().map(|&u| s.sample_at(&p, o, u) as u8))
+                .collect();
+            assert_eq!(row, each, "observation {o}");
+        }
+    }
     use crate::policy::TablePolicy;
     use shared::rng::{stream, Stream};
     use shared::ObservationModel;
