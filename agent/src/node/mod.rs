@@ -221,7 +221,7 @@ impl<T: Transport> Agent<T> {
                 observation,
                 beta,
             } => {
-                if module != self.me || observation as usize >= self.cfg.observation.count() {
+                if !self.mine(module, observation) {
                     tracing::warn!(
                         module = self.me,
                         ?m,
@@ -248,7 +248,7 @@ impl<T: Transport> Agent<T> {
                 step,
                 observation,
                 beta,
-            } if module == self.me && (observation as usize) < self.cfg.observation.count() => {
+            } if self.mine(module, observation) => {
                 self.on_round_start(episode, step, observation, beta)?
             }
             WorldToAgent::Recheck {
@@ -256,16 +256,14 @@ impl<T: Transport> Agent<T> {
                 episode,
                 step,
                 observation,
-            } if module == self.me && (observation as usize) < self.cfg.observation.count() => {
-                self.on_recheck(episode, step, observation)?
-            }
+            } if self.mine(module, observation) => self.on_recheck(episode, step, observation)?,
             WorldToAgent::Look {
                 module,
                 episode,
                 step,
                 observation,
                 beta,
-            } if module == self.me && (observation as usize) < self.cfg.observation.count() => {
+            } if self.mine(module, observation) => {
                 self.on_look(episode, step, observation, beta)?
             }
             WorldToAgent::Start {
@@ -289,6 +287,11 @@ impl<T: Transport> Agent<T> {
             other => tracing::warn!(module = self.me, ?other, "unexpected frame; ignored"),
         }
         Ok(())
+    }
+
+    /// Whether a frame naming `module` and `observation` is for this agent and in range.
+    fn mine(&self, module: u32, observation: u32) -> bool {
+        module == self.me && (observation as usize) < self.cfg.observation.count()
     }
 
     fn tell_coordinator(&mut self, msg: &AgentToCoordinator) -> Result<(), TransportError> {

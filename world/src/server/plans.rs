@@ -200,7 +200,7 @@ impl<T: Transport + StateBroadcast> World<T> {
         let end = self.await_plan(id, episode, step);
         self.plans.awaiting = None;
         let answer = self.plans.answer.take();
-        if !matches!(end?, TurnEnd::Acted(_)) {
+        if end? != TurnEnd::Planned {
             return Ok(false);
         }
         let book = &mut self.plans.books[id as usize];
@@ -254,7 +254,7 @@ impl<T: Transport + StateBroadcast> World<T> {
                         == PLAN_ROUNDS.min(self.cfg.steps.saturating_sub(step)) as usize =>
                 {
                     self.plans.answer = Some(Answer::Plan(plan));
-                    return Ok(TurnEnd::Acted(0));
+                    return Ok(TurnEnd::Planned);
                 }
                 other => {
                     refuse!(self, ?other, "request refused: not the plan awaited");
@@ -264,7 +264,7 @@ impl<T: Transport + StateBroadcast> World<T> {
                 if direction_of(&bytes) == Some(Direction::AgentToWorld as u8) =>
             {
                 if self.take_table(&bytes, episode) {
-                    return Ok(TurnEnd::Acted(0));
+                    return Ok(TurnEnd::Planned);
                 }
             }
             Incoming::Ctrl(_) if !self.sent_by_the_coordinator() => {}

@@ -13,6 +13,8 @@ use std::time::{Duration, Instant};
 pub(super) enum TurnEnd {
     /// Its agent acted.
     Acted(u8),
+    /// Planned rounds: its agent's plan or table came (`plans.rs` holds it).
+    Planned,
     /// It became inert while the world waited (the coordinator said so, or it stayed
     /// silent past the turn timeout and the coordinator is there to hear it).
     Inert,
