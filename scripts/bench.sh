@@ -360,9 +360,10 @@ for n in 6 70; do
         printf "%7d %14.2f %14.2f %18.2f %12.2f %10.2f %6s%s\n", n, a*1e3, b*1e3, fixed*1e3, turn*1e6, turn*pp, l,
             (fixed < 0 ? "  (a negative fixed cost: the two runs saw different loads; no figure)" : "") }'
 done
-echo "  fixed: RunEpisode, EpisodeDone and the agents' learning messages (EpisodeEnd, Counts, PooledUpdate, Updated)"
-echo "  and the update itself; us/turn: what one more turn costs (the swarm's default rounds, --rounds plans:"
-echo "  a planned action taken with no message, or a Look and its Plan when the module's view changed)"
+echo "  fixed: RunEpisode, EpisodeDone, the agents' learning messages (EpisodeEnd, Counts, PooledUpdate, Updated),"
+echo "  the update itself and each module's first Look and its Table; us/turn: what one more turn costs (the"
+echo "  swarm's default rounds, --rounds plans: a planned action taken with no message, or a Look and its Plan"
+echo "  at a view the module's table lacks)"
 echo
 echo "== targets (one core)"
 verdict() { awk -v v="$1" -v t="$2" -v dir="$3" 'BEGIN{ ok = (dir == "min") ? v >= t : v <= t; print (ok ? "met" : "NOT met") }'; }
