@@ -19,6 +19,7 @@ use shared::messages::coordinator_to_world::CoordinatorToWorld;
 use shared::messages::world_to_coordinator::WorldToCoordinator;
 use shared::messages::{encode, Direction};
 use shared::transport::Transport;
+use std::borrow::Cow;
 
 impl<T: Transport, N: Nodes> Driver<T, N> {
     /// One episode: the world runs it, the agents learn from its reward.
@@ -222,7 +223,7 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
                 reward,
                 views: mine.to_vec(),
             };
-            encode(Direction::CoordinatorToAgent, &msg)
+            Cow::Owned(encode(Direction::CoordinatorToAgent, &msg))
         })
     }
 }
