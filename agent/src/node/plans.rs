@@ -138,11 +138,7 @@ impl<T: Transport> Agent<T> {
         let draws = &self.plans.draws[from as usize..end as usize];
         let mut actions = Vec::with_capacity(views.len() * draws.len());
         for &v in &views {
-            actions.extend(
-                draws
-                    .iter()
-                    .map(|&u| self.learner.choose(u32::from(v), u) as u8),
-            );
+            self.learner.choose_all(u32::from(v), draws, &mut actions);
         }
         self.plans.table_end = end;
         let table = Table {
