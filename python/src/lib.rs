@@ -13,9 +13,12 @@
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::{PyIndexError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 use shared::observation::{decode, Seen};
-use shared::rng::{self, Stream};
+use shared::rng::{self, Pcg64Mcg, Stream};
 use shared::{ActionSet, ObservationModel};
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
 use world::episode::{EpisodeCore, Rules, Turn};
 use world::{Lattice, Pos};
 
@@ -23,22 +26,79 @@ fn value_error(m: impl Into<String>) -> PyErr {
     PyValueError::new_err(m.into())
 }
 
+/// An asynchronous episode's clocks (model.md section 4, `coordinator::engine`'s
+/// `run_async`, step by step): every module ticks at exponential waiting times of mean
+/// `period` drawn from the world's stream, observes at its tick and acts `delay` later on
+/// that observation; a hold action puts its next tick 2 or 4 waits later. The events are
+/// ordered by time, ties by the order they were scheduled in, exactly as the engine's.
+#[derive(Clone, Debug)]
+struct Clocks {
+    period: f64,
+    delay: f64,
+    /// (time as ordered bits, sequence, module, is_act), smallest first.
+    heap: BinaryHeap<Reverse<(u64, u64, u32, bool)>>,
+    seq: u64,
+    /// What each module saw at its last tick (the lattice at the start before its first).
+    seen: Vec<u32>,
+    /// The time of the action under way.
+    now: f64,
+}
+
+/// A time `t >= 0` as a key whose integer order is the numeric order.
+fn time_key(t: f64) -> u64 {
+    t.to_bits()
+}
+
+impl Clocks {
+    fn new(period: f64, delay: f64) -> Clocks {
+        Clocks {
+            period: period.max(1e-9),
+            delay,
+            heap: BinaryHeap::new(),
+            seq: 0,
+            seen: Vec::new(),
+            now: 0.0,
+        }
+    }
+
+    fn push(&mut self, t: f64, id: u32, is_act: bool) {
+        self.heap.push(Reverse((time_key(t), self.seq, id, is_act)));
+        self.seq += 1;
+    }
+}
+
+/// How the world is executed: synchronous rounds, or the asynchronous clocks.
+#[derive(Clone, Debug)]
+enum Execution {
+    Sync,
+    Async(Box<Clocks>),
+}
+
 /// One robot's world between and during episodes.
+#[derive(Clone)]
 struct Env {
     core: EpisodeCore,
-    /// The next module to act (`Turn::Act`) or `Turn::EpisodeEnd`; `None` before the first
-    /// reset.
+    exec: Execution,
+    /// The next module to act (`Turn::Act`; in an asynchronous episode `step` is the
+    /// module's own action count) or `Turn::EpisodeEnd`; `None` before the first reset.
     turn: Option<Turn>,
     /// Whether some module of the round under way has acted.
     mid_round: bool,
+    /// The world's stream at the episode's start and the actions taken since, in order:
+    /// the episode replays from them exactly (how a pickled world is restored).
+    begin_rng: Option<Pcg64Mcg>,
+    log: Vec<u8>,
 }
 
 impl Env {
-    fn new(rules: Rules, initial: Lattice, seed: u64) -> Env {
+    fn new(rules: Rules, initial: Lattice, seed: u64, exec: Execution) -> Env {
         Env {
             core: EpisodeCore::new(rules, initial, seed),
+            exec,
             turn: None,
             mid_round: false,
+            begin_rng: None,
+            log: Vec::new(),
         }
     }
 
@@ -52,25 +112,64 @@ impl Env {
         if let Some(s) = seed {
             self.core.set_rng(rng::stream(s, Stream::World));
         }
-        self.core.begin();
+        self.begin_rng = Some(self.core.rng().clone());
+        self.log.clear();
         self.mid_round = false;
+        match &mut self.exec {
+            Execution::Sync => self.core.begin(),
+            Execution::Async(c) => {
+                // As the engine: every module's first tick, in id order, from the stream.
+                self.core.begin_async();
+                c.heap.clear();
+                c.seq = 0;
+                c.now = 0.0;
+                let n = self.core.modules();
+                c.seen = (0..n).map(|i| self.core.observe(i)).collect();
+                for id in 0..n {
+                    let t = rng::exponential(self.core.rng_mut(), c.period);
+                    c.push(t, id, false);
+                }
+            }
+        }
         self.advance();
     }
 
-    /// Moves on to the next module's turn (past a round's end) or to the episode's end.
+    /// Moves on to the next module's action (past a round's end, or past the clock ticks
+    /// where modules observe) or to the episode's end.
     fn advance(&mut self) {
-        loop {
-            match self.core.next_turn() {
-                Turn::RoundEnd { .. } => continue,
-                t => {
-                    self.turn = Some(t);
-                    return;
+        match &mut self.exec {
+            Execution::Sync => loop {
+                match self.core.next_turn() {
+                    Turn::RoundEnd { .. } => continue,
+                    t => {
+                        self.turn = Some(t);
+                        return;
+                    }
                 }
+            },
+            Execution::Async(c) => {
+                while let Some(&Reverse((tk, _, id, is_act))) = c.heap.peek() {
+                    let t = f64::from_bits(tk);
+                    if is_act {
+                        // Left on the heap until the action is taken (see `act`).
+                        c.now = t;
+                        self.turn = Some(Turn::Act {
+                            module: id,
+                            step: self.core.taken(id),
+                        });
+                        return;
+                    }
+                    c.heap.pop();
+                    c.seen[id as usize] = self.core.observe(id);
+                    c.push(t + c.delay, id, true);
+                }
+                self.turn = Some(Turn::EpisodeEnd);
             }
         }
     }
 
-    /// The module whose turn it is, and its round; `None` at the episode's end.
+    /// The module whose turn it is, and its round (asynchronous: its own action count);
+    /// `None` at the episode's end.
     fn current(&self) -> PyResult<Option<(u32, u32)>> {
         match self.turn {
             None => Err(PyRuntimeError::new_err("reset() the world first")),
@@ -90,6 +189,15 @@ impl Env {
         Ok(a as usize)
     }
 
+    /// What module `id` acts on: the lattice now (synchronous: it observes just before
+    /// its turn), or what it saw at its last clock tick (asynchronous).
+    fn view(&self, id: u32) -> u32 {
+        match &self.exec {
+            Execution::Sync => self.core.observe(id),
+            Execution::Async(c) => c.seen[id as usize],
+        }
+    }
+
     /// The current module takes action `a`: whether it moved and its move along x (-1, 0
     /// or 1); the turn passes on.
     fn act(&mut self, a: usize) -> PyResult<(u32, bool, i32)> {
@@ -99,10 +207,28 @@ impl Env {
             ));
         };
         let x0 = self.core.lattice().position(module).x;
-        let moved = self.core.apply(module, a);
+        let moved = match &mut self.exec {
+            Execution::Sync => self.core.apply(module, a),
+            Execution::Async(c) => {
+                let Reverse((tk, ..)) = c.heap.pop().expect("the action under way");
+                let t = f64::from_bits(tk);
+                let moved = self.core.act_async(module, a, true);
+                if self.core.owes(module) {
+                    let mut next = t;
+                    for _ in 0..self.core.rules().actions.hold(a) {
+                        next += rng::exponential(self.core.rng_mut(), c.period);
+                    }
+                    c.push(next, module, false);
+                }
+                moved
+            }
+        };
         let dx = self.core.lattice().position(module).x - x0;
+        // Actions fit a byte (at most 11); the log replays the episode.
+        self.log.push(a as u8);
         self.advance();
-        self.mid_round = matches!(self.turn, Some(Turn::Act { step, .. }) if step == round);
+        self.mid_round = matches!(self.exec, Execution::Sync)
+            && matches!(self.turn, Some(Turn::Act { step, .. }) if step == round);
         Ok((module, moved, dx))
     }
 
@@ -110,6 +236,11 @@ impl Env {
     /// `actions[module]` against the lattice as it is then. `moved` and `dx` get each
     /// module's outcome.
     fn round(&mut self, actions: &[i64], moved: &mut [bool], dx: &mut [i32]) -> PyResult<()> {
+        if matches!(self.exec, Execution::Async(_)) {
+            return Err(PyRuntimeError::new_err(
+                "an asynchronous episode has no rounds: step it one action at a time (act)",
+            ));
+        }
         let n = self.n() as usize;
         if actions.len() != n {
             return Err(value_error(format!(
@@ -148,6 +279,32 @@ impl Env {
 
     fn sum_x_delta(&self) -> i64 {
         self.core.lattice().sum_x() - self.core.start_sum_x()
+    }
+
+    /// Puts the world where `saved` (this world's options, another state) was: its
+    /// stream, and the episode under way replayed from its start's stream and actions.
+    fn restore(&mut self, now: Pcg64Mcg, begin: Option<Pcg64Mcg>, log: &[u8]) -> PyResult<()> {
+        let Some(begin) = begin else {
+            self.core.set_rng(now);
+            return Ok(());
+        };
+        self.core.set_rng(begin);
+        self.reset(None);
+        for &a in log {
+            let a = self.check_action(i64::from(a))?;
+            if self.current()?.is_none() {
+                return Err(value_error(
+                    "world state: more actions than the episode has",
+                ));
+            }
+            self.act(a)?;
+        }
+        if rng::save_state(self.core.rng()) != rng::save_state(&now) {
+            return Err(value_error(
+                "world state: the episode does not replay to the saved stream",
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -236,12 +393,108 @@ struct Options<'a> {
     actions: &'a str,
     steps: u32,
     seed: u64,
+    execution: &'a str,
+    period: f64,
+    observation_delay: f64,
+}
+
+/// The execution named `execution` with these clocks.
+fn parse_execution(execution: &str, period: f64, delay: f64) -> PyResult<Execution> {
+    match execution.to_ascii_lowercase().as_str() {
+        "sync" => Ok(Execution::Sync),
+        "async" => {
+            if !(period.is_finite() && period > 0.0) {
+                return Err(value_error(format!(
+                    "period {period}: the clocks' mean period must be a positive number"
+                )));
+            }
+            if !(delay.is_finite() && delay >= 0.0) {
+                return Err(value_error(format!(
+                    "observation_delay {delay}: must be a number >= 0"
+                )));
+            }
+            Ok(Execution::Async(Box::new(Clocks::new(period, delay))))
+        }
+        other => Err(value_error(format!(
+            "execution {other:?}: expected sync or async"
+        ))),
+    }
 }
 
 fn env_from(o: Options) -> PyResult<Env> {
     let rules = parse_rules(o.observation, o.actions, o.steps)?;
     let initial = build_lattice(o.modules, o.lattice, o.source, &o.obstacles)?;
-    Ok(Env::new(rules, initial, o.seed))
+    let exec = parse_execution(o.execution, o.period, o.observation_delay)?;
+    Ok(Env::new(rules, initial, o.seed, exec))
+}
+
+/// What a pickled world holds (see `World.__reduce__`), in a tuple of plain values:
+/// the format's version, the rules, the seed, the robot (module cells by id, obstacles),
+/// the execution and its clocks, the world's stream now, and, once an episode has begun,
+/// the stream at its start and the actions taken since.
+const STATE_VERSION: u32 = 1;
+
+type WorldState = (
+    u32,
+    String,
+    String,
+    u32,
+    u64,
+    Vec<(i32, i32)>,
+    Vec<(i32, i32)>,
+    (String, f64, f64),
+    Vec<u8>,
+    Option<Vec<u8>>,
+    Vec<u8>,
+);
+
+fn load_rng(bytes: &[u8], what: &str) -> PyResult<Pcg64Mcg> {
+    rng::load_state(bytes)
+        .ok_or_else(|| value_error(format!("world state: {what} does not decode")))
+}
+
+fn world_from_state(s: WorldState) -> PyResult<World> {
+    let (version, observation, actions, steps, seed, modules, obstacles, clocks, now, begin, log) =
+        s;
+    let (execution, period, delay) = clocks;
+    if version != STATE_VERSION {
+        return Err(value_error(format!(
+            "world state of version {version}: this build reads version {STATE_VERSION}"
+        )));
+    }
+    let rules = parse_rules(&observation, &actions, steps)?;
+    if modules.is_empty() || modules.len() > world::format::MAX_MODULES {
+        return Err(value_error(format!(
+            "world state: {} modules is not in 1..={}",
+            modules.len(),
+            world::format::MAX_MODULES
+        )));
+    }
+    let mut cells = std::collections::HashSet::new();
+    for &c in modules.iter().chain(&obstacles) {
+        if !cells.insert(c) {
+            return Err(value_error(format!(
+                "world state: two things on cell ({}, {})",
+                c.0, c.1
+            )));
+        }
+    }
+    let pos = |v: &[(i32, i32)]| v.iter().map(|&(x, y)| Pos::new(x, y)).collect::<Vec<_>>();
+    let initial = Lattice::new(pos(&modules), pos(&obstacles));
+    let exec = parse_execution(&execution, period, delay)?;
+    let mut env = Env::new(rules, initial, seed, exec);
+    let now = load_rng(&now, "the stream")?;
+    let begin = begin
+        .map(|b| load_rng(&b, "the episode's stream"))
+        .transpose()?;
+    env.restore(now, begin, &log)?;
+    Ok(World { env, seed })
+}
+
+/// A world from the state `World.__reduce__` saved (how pickle restores one).
+#[pyfunction]
+fn _world_from_state(state: WorldState) -> PyResult<World> {
+    world_from_state(state)
 }
 
 /// A numpy vector.
@@ -274,6 +527,7 @@ fn picture<'py>(py: Python<'py>, env: &Env, title: &str) -> PyResult<Bound<'py, 
 
 /// One robot's world (see the module's documentation).
 #[pyclass(module = "srmr._core")]
+#[derive(Clone)]
 struct World {
     env: Env,
     /// The seed it was made with.
@@ -283,7 +537,7 @@ struct World {
 #[pymethods]
 impl World {
     #[new]
-    #[pyo3(signature = (*, modules=None, lattice=None, source="lattice", obstacles=Vec::new(), observation="moore2", actions="standard", steps=50, seed=1))]
+    #[pyo3(signature = (*, modules=None, lattice=None, source="lattice", obstacles=Vec::new(), observation="moore2", actions="standard", steps=50, seed=1, execution="sync", period=1.0, observation_delay=0.5))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         modules: Option<u32>,
@@ -294,6 +548,9 @@ impl World {
         actions: &str,
         steps: u32,
         seed: u64,
+        execution: &str,
+        period: f64,
+        observation_delay: f64,
     ) -> PyResult<World> {
         Ok(World {
             seed,
@@ -306,8 +563,72 @@ impl World {
                 actions,
                 steps,
                 seed,
+                execution,
+                period,
+                observation_delay,
             })?,
         })
+    }
+
+    /// `sync` or `async`.
+    #[getter]
+    fn execution(&self) -> &'static str {
+        match self.env.exec {
+            Execution::Sync => "sync",
+            Execution::Async(_) => "async",
+        }
+    }
+
+    /// Asynchronous: the time of the action under way (0 in synchronous execution).
+    #[getter]
+    fn time(&self) -> f64 {
+        match &self.env.exec {
+            Execution::Sync => 0.0,
+            Execution::Async(c) => c.now,
+        }
+    }
+
+    /// What module `id` acts on: synchronous, what it sees now (just before its turn);
+    /// asynchronous, what it saw at its last clock tick (the start's lattice before its
+    /// first), which other modules' actions since may have made stale.
+    fn view(&self, id: u32) -> PyResult<u32> {
+        self.check_id(id)?;
+        Ok(self.env.view(id))
+    }
+
+    /// An exact copy: the lattice, the stream, the episode under way.
+    fn __copy__(&self) -> World {
+        self.clone()
+    }
+
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyDict>) -> World {
+        self.clone()
+    }
+
+    /// Pickling: `_world_from_state` of the world's options, its stream and the episode
+    /// under way (its start's stream and the actions taken since, replayed on loading).
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (WorldState,))> {
+        let f = py.import("srmr._core")?.getattr("_world_from_state")?;
+        let core = &self.env.core;
+        let cells = |v: &[Pos]| v.iter().map(|p| (p.x, p.y)).collect::<Vec<_>>();
+        let (execution, period, delay) = match &self.env.exec {
+            Execution::Sync => ("sync", 1.0, 0.5),
+            Execution::Async(c) => ("async", c.period, c.delay),
+        };
+        let state: WorldState = (
+            STATE_VERSION,
+            core.rules().observation.name().to_string(),
+            action_set_name(core.rules().actions).to_string(),
+            core.rules().steps,
+            self.seed,
+            cells(core.initial().positions()),
+            cells(core.initial().obstacles()),
+            (execution.to_string(), period, delay),
+            rng::save_state(core.rng()),
+            self.env.begin_rng.as_ref().map(rng::save_state),
+            self.env.log.clone(),
+        );
+        Ok((f, (state,)))
     }
 
     /// Modules of the robot.
@@ -370,12 +691,7 @@ impl World {
 
     /// What module `id` sees now (an observation index).
     fn observe(&self, id: u32) -> PyResult<u32> {
-        if id >= self.env.n() {
-            return Err(PyIndexError::new_err(format!(
-                "module {id}: the robot has {} modules",
-                self.env.n()
-            )));
-        }
+        self.check_id(id)?;
         Ok(self.env.core.observe(id))
     }
 
@@ -454,6 +770,18 @@ impl World {
     }
 }
 
+impl World {
+    fn check_id(&self, id: u32) -> PyResult<()> {
+        if id >= self.env.n() {
+            return Err(PyIndexError::new_err(format!(
+                "module {id}: the robot has {} modules",
+                self.env.n()
+            )));
+        }
+        Ok(())
+    }
+}
+
 /// Many worlds of the same options, seeded `seed + i`, stepped together.
 #[pyclass(module = "srmr._core")]
 struct Batch {
@@ -482,6 +810,11 @@ impl Batch {
         if num_envs == 0 {
             return Err(value_error("num_envs must be at least 1"));
         }
+        if matches!(world.env.exec, Execution::Async(_)) {
+            return Err(value_error(
+                "execution async: the batched API steps synchronous worlds only",
+            ));
+        }
         let core = &world.env.core;
         let envs = (0..num_envs as u64)
             .map(|i| {
@@ -489,6 +822,7 @@ impl Batch {
                     *core.rules(),
                     core.initial().clone(),
                     world.seed.wrapping_add(i),
+                    Execution::Sync,
                 )
             })
             .collect();
@@ -670,5 +1004,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Batch>()?;
     m.add_function(wrap_pyfunction!(cells_table, m)?)?;
     m.add_function(wrap_pyfunction!(action_name, m)?)?;
+    m.add_function(wrap_pyfunction!(_world_from_state, m)?)?;
     Ok(())
 }

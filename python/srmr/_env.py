@@ -8,6 +8,7 @@ shapes it into the PettingZoo API.
 from __future__ import annotations
 
 import os
+import sys
 from typing import Any, Iterable, Optional, Sequence, Tuple
 
 import gymnasium
@@ -19,7 +20,8 @@ from pettingzoo.utils import wrappers
 from . import _core
 
 OBSERVATION_TYPES = ("index", "cells")
-RENDER_MODES = ["ansi", "rgb_array"]
+RENDER_MODES = ["human", "ansi", "rgb_array"]
+EXECUTIONS = ("sync", "async")
 NOP = 8  # action index of NOP; 0..7 are the moves N NE E SE S SW W NW, 9/10 HOLD2/HOLD4
 
 
@@ -32,6 +34,9 @@ def world_options(
     actions: str = "standard",
     steps: int = 50,
     seed: int = 1,
+    execution: str = "sync",
+    period: float = 1.0,
+    observation_delay: float = 0.5,
 ) -> dict:
     """The keyword arguments of ``_core.World`` / ``_core.Batch`` for these options.
 
@@ -39,7 +44,10 @@ def world_options(
     lattice in the project's text format (``#`` module, ``X`` obstacle, ``.`` empty, last
     line y = 0) given as ``lattice`` text or read from ``lattice_file``; ``obstacles``
     adds obstacle cells ``(x, y)``. ``observation`` defaults to ``moore3`` when there are
-    obstacles, ``moore2`` otherwise (as ``coordinator train`` chooses).
+    obstacles, ``moore2`` otherwise (as ``coordinator train`` chooses). ``execution``
+    is ``sync`` (rounds in the world's turn order) or ``async`` (every module on its own
+    clock: exponential waits of mean ``period``, each action ``observation_delay`` after
+    the observation it was chosen on; the engine's ``[async]`` settings).
     """
     given = [x is not None for x in (modules, lattice, lattice_file)]
     if sum(given) > 1:
@@ -69,6 +77,9 @@ def world_options(
         actions=str(actions),
         steps=_int(steps, "steps"),
         seed=_seed(seed),
+        execution=str(execution),
+        period=_float(period, "period"),
+        observation_delay=_float(observation_delay, "observation_delay"),
     )
 
 
@@ -76,6 +87,12 @@ def _int(v: Any, what: str) -> int:
     if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
         raise ValueError(f"{what}: {v!r} is not an integer")
     return int(v)
+
+
+def _float(v: Any, what: str) -> float:
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{what}: {v!r} is not a number")
+    return float(v)
 
 
 def _seed(seed: Any) -> int:
@@ -105,6 +122,9 @@ class _Lattice:
         actions: str = "standard",
         steps: int = 50,
         seed: int = 1,
+        execution: str = "sync",
+        period: float = 1.0,
+        observation_delay: float = 0.5,
         observation_type: str = "index",
         render_mode: Optional[str] = None,
     ):
@@ -117,6 +137,9 @@ class _Lattice:
             actions=actions,
             steps=steps,
             seed=seed,
+            execution=execution,
+            period=period,
+            observation_delay=observation_delay,
         )
         if observation_type not in OBSERVATION_TYPES:
             raise ValueError(
@@ -136,9 +159,9 @@ class _Lattice:
         self.agents = []
         self._started = False
         count = self.world.observation_count
+        self._table = None
         if observation_type == "index":
             space = lambda: spaces.Discrete(count)  # noqa: E731
-            self._decode = np.int64
         else:
             model = self.world.observation
             table = _core.cells_table(model)
@@ -150,13 +173,24 @@ class _Lattice:
                 space = lambda: spaces.MultiBinary(width)  # noqa: E731
                 table = table.astype(np.int8)
             table.flags.writeable = False
-            self._decode = lambda o: table[o].copy()
+            self._table = table
         # One space object per agent, kept (PettingZoo's tests seed them one by one).
         self.observation_spaces = {a: space() for a in self.possible_agents}
         self._actions = np.zeros(n, dtype=np.int64)
         self.action_spaces = {
             a: spaces.Discrete(self.world.action_count) for a in self.possible_agents
         }
+        # The global state: every module's cell (x, y) by id, relative to the lower-left
+        # corner of the robot's start (the obstacles do not move: they are not in it). A
+        # module moves at most one cell per action and takes T actions per episode, so
+        # each coordinate stays within T of its start: the bounds are exact.
+        start = self.world.positions().astype(np.int64)
+        self._origin = start.min(axis=0)
+        rel = start - self._origin
+        t = self.world.steps
+        self.state_space = spaces.Box(
+            low=(rel - t).reshape(-1), high=(rel + t).reshape(-1), dtype=np.int64
+        )
 
     def observation_space(self, agent: str) -> gymnasium.Space:
         return self.observation_spaces[agent]
@@ -174,8 +208,13 @@ class _Lattice:
         self._started = True
         self.agents = list(self.possible_agents)
 
+    def _decode(self, o: int):
+        if self._table is None:
+            return np.int64(o)
+        return self._table[o].copy()
+
     def _obs(self, module: int):
-        return self._decode(self.world.observe(module))
+        return self._decode(self.world.view(module))
 
     def _action(self, agent: str, action: Any) -> int:
         if isinstance(action, np.ndarray) and action.shape == ():
@@ -190,6 +229,13 @@ class _Lattice:
             )
         return a
 
+    def state(self) -> np.ndarray:
+        """The robot's global state (for centralised critics): every module's cell by
+        id, ``[x_0, y_0, x_1, y_1, ...]`` relative to the lower-left corner of the start's
+        robot, int64, in ``state_space``. With the obstacles (fixed, ``world.obstacles()``)
+        it is the whole lattice."""
+        return (self.world.positions().astype(np.int64) - self._origin).reshape(-1)
+
     @property
     def episode_reward(self) -> float:
         """The episode's reward so far, computed as the engine computes it: (sum of the
@@ -201,11 +247,29 @@ class _Lattice:
         """The sum of the modules' x now minus at the episode's start (an integer)."""
         return self.world.sum_x_delta
 
+    def _caption(self) -> str:
+        w = self.world
+        turn = w.current() if self._started else None
+        if w.execution == "async":
+            at = f"time {w.time:.2f}" if turn is not None else "episode over"
+        else:
+            done = turn[1] if turn is not None else w.rounds
+            at = f"{done}/{w.steps} rounds"
+        return f"{at}, reward {w.episode_reward:+.3f} cells East"
+
     def render(self):
+        """``human``: prints the lattice's text picture (``#`` module, ``X`` obstacle,
+        ``.`` empty, as ``ansi`` returns it) under a caption (the round, or the time of an
+        asynchronous episode, and the reward so far) to the terminal, returns None;
+        ``ansi``: the text; ``rgb_array``: the picture as an array."""
         if self.render_mode is None:
             gymnasium.logger.warn(
-                "render() without a render_mode: pass render_mode='ansi' or 'rgb_array'"
+                "render() without a render_mode: pass render_mode='human', 'ansi' or 'rgb_array'"
             )
+            return None
+        if self.render_mode == "human":
+            sys.stdout.write(f"{self._caption()}\n{self.world.to_text()}\n")
+            sys.stdout.flush()
             return None
         if self.render_mode == "ansi":
             return self.world.to_text()
@@ -230,12 +294,23 @@ class raw_env(_Lattice, AECEnv):
     The reward of a turn is the mover's move along x divided by n, given to every agent:
     the centre of mass's eastward move, so an agent's rewards over an episode add up to
     the robot's reward (up to float rounding; ``episode_reward`` is the exact figure).
+
+    With ``execution="async"`` it is the engine's asynchronous model instead (model.md
+    section 4, ``coordinator train --execution async``): every module runs on its own
+    clock (exponential waits of mean ``period`` from the world's stream), observes at
+    each tick and acts ``observation_delay`` later on that observation, which modules
+    acting in between may have made stale; ``agent_selection`` is the module whose action
+    is due next, and ``observe`` gives what it saw at its tick. HOLD2 / HOLD4 (the eleven
+    actions) put a module's next tick 2 or 4 waits later. The episode ends when every
+    module has taken T actions; every agent is then truncated. ``infos``' ``round`` is
+    the module's own action count (0-based) and ``time`` the action's time.
     """
 
     def __init__(self, **options):
         """The options of ``srmr.world_options``, ``observation_type`` and
         ``render_mode`` (see the package's README)."""
         super().__init__(**options)
+        self._async = self.world.execution == "async"
         self.rewards = {}
         self._cumulative_rewards = {}
         self.terminations = {}
@@ -275,7 +350,8 @@ class raw_env(_Lattice, AECEnv):
             self._last_r = 0.0
             return
         a = self._action(agent, action)
-        rnd = self.world.rounds - 1
+        rnd = self.world.current()[1]
+        t = self.world.time
         self._cumulative_rewards[agent] = 0.0
         _, moved, dx = self.world.act(a)
         r = dx / self._n
@@ -286,7 +362,10 @@ class raw_env(_Lattice, AECEnv):
             for other in self.agents:
                 self.rewards[other] = r
         self._last_r = r
-        self.infos[agent] = _info(a, moved, dx, rnd)
+        info = _info(a, moved, dx, rnd)
+        if self._async:
+            info["time"] = t
+        self.infos[agent] = info
         self._select()
         if changed:
             self._accumulate_rewards()
@@ -305,8 +384,18 @@ class parallel_env(_Lattice, ParallelEnv):
 
     The reward of a round is the centre of mass's eastward move in it, (sum of the
     modules' moves along x) / n, the same for every agent. After T rounds every agent is
-    truncated.
+    truncated. Synchronous only (an asynchronous episode has no rounds: ``srmr.env``).
     """
+
+    def __init__(self, **options):
+        """The options of ``srmr.world_options`` (``execution="sync"`` only),
+        ``observation_type`` and ``render_mode`` (see the package's README)."""
+        if options.get("execution", "sync") != "sync":
+            raise ValueError(
+                f"execution {options['execution']!r}: the parallel environment plays "
+                "synchronous rounds; for asynchronous execution use srmr.env(execution='async')"
+            )
+        super().__init__(**options)
 
     def reset(self, seed: Optional[int] = None, options: Optional[dict] = None):
         """As ``srmr.env``'s reset; returns every module's observation and empty infos."""

@@ -227,7 +227,7 @@ def test_bad_options_are_named():
     with pytest.raises(ValueError, match="nowhere.txt"):
         srmr.env(lattice_file="nowhere.txt")
     with pytest.raises(ValueError, match="render_mode"):
-        srmr.env(render_mode="human")
+        srmr.env(render_mode="film")
     e = srmr.raw_env()
     e.reset()
     with pytest.raises(ValueError, match="not in 0..9"):
