@@ -4,7 +4,10 @@
 //!
 //! - [`World`]: one robot, stepped one module turn at a time in the world's turn order
 //!   (the AEC environment) or one round at a time with every module's action given at the
-//!   round's start (the parallel environment).
+//!   round's start (the parallel environment); or, in asynchronous execution, one action
+//!   at a time in the order of the modules' clocks ([`Clocks`], the engine's simulated
+//!   clocks). A world copies exactly (`__deepcopy__`: a clone) and pickles (`__reduce__`:
+//!   its options, the stream at the episode's start and the actions since, replayed).
 //! - [`Batch`]: many worlds stepped together from numpy arrays (one Python call per turn
 //!   or per round of all of them).
 //!
