@@ -5,7 +5,9 @@ by blocks of episodes, and a plot.
         --gaps runs/gaps6/seed*/curve.csv --out python/results/ppo6
 
 writes ``curves.csv`` (way,seed,episode,reward), ``summary.txt`` and ``ppo-vs-gaps.png``
-(needs matplotlib) in ``--out``.
+(needs matplotlib) in ``--out``. ``--gaps-parallel FILE`` adds numpy GAPS over
+``srmr.parallel_env`` (the environment PPO trains on) from ``compare_engine.py``'s
+``python-parallel.csv`` (one column per seed, each reward times the modules).
 """
 
 import argparse
@@ -27,7 +29,14 @@ def read_gaps(path):
         return [float(r["reward"]) for r in csv.DictReader(f)]
 
 
-def seed_of(path, text=None):
+def read_wide(path, modules):
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    seeds = [k for k in rows[0] if k.startswith("seed")]
+    return {int(k[4:]): [int(r[k]) / modules for r in rows] for k in seeds}
+
+
+def seed_of(path):
     m = re.search(r"seed[^0-9]*([0-9]+)", path)
     if not m:
         raise SystemExit(f"{path}: no seed in its name (ppo-seed1.csv, seed1/curve.csv)")
@@ -38,6 +47,8 @@ def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--ppo", nargs="+", required=True)
     p.add_argument("--gaps", nargs="+", required=True)
+    p.add_argument("--gaps-parallel", default=None)
+    p.add_argument("--modules", type=int, default=6)
     p.add_argument("--block", type=int, default=500)
     p.add_argument("--out", required=True)
     a = p.parse_args(argv)
@@ -45,6 +56,8 @@ def main(argv=None):
         "ppo": {seed_of(f): read_ppo(f) for f in a.ppo},
         "gaps-engine": {seed_of(f): read_gaps(f) for f in a.gaps},
     }
+    if a.gaps_parallel:
+        ways["gaps-parallel"] = read_wide(a.gaps_parallel, a.modules)
     os.makedirs(a.out, exist_ok=True)
     with open(os.path.join(a.out, "curves.csv"), "w") as f:
         f.write("way,seed,episode,reward\n")
@@ -61,13 +74,13 @@ def main(argv=None):
         f"episodes, mean over seeds +- standard error across seeds; seeds: "
         + "; ".join(f"{w} {','.join(map(str, s))}" for w, s in seeds.items())
     )
-    head = f"{'way':>12}" + "".join(f"{f'{e}-{e + a.block - 1}':>16}" for e in edges)
+    head = f"{'way':>14}" + "".join(f"{f'{e}-{e + a.block - 1}':>16}" for e in edges)
     lines.append(head)
     for way, by in ways.items():
         m = np.array([[np.mean(by[s][e : e + a.block]) for e in edges] for s in sorted(by)])
         se = m.std(axis=0, ddof=1) / np.sqrt(len(m)) if len(m) > 1 else np.zeros(len(edges))
         lines.append(
-            f"{way:>12}" + "".join(f"{mu:>9.2f} +-{s:<4.2f}" for mu, s in zip(m.mean(0), se))
+            f"{way:>14}" + "".join(f"{mu:>9.2f} +-{s:<4.2f}" for mu, s in zip(m.mean(0), se))
         )
     text = "\n".join(lines) + "\n"
     with open(os.path.join(a.out, "summary.txt"), "w") as f:
@@ -83,7 +96,13 @@ def main(argv=None):
         return
     fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
     win = 100
-    for way, colour in [("gaps-engine", "tab:blue"), ("ppo", "tab:orange")]:
+    for way, colour in [
+        ("gaps-engine", "tab:blue"),
+        ("gaps-parallel", "tab:green"),
+        ("ppo", "tab:orange"),
+    ]:
+        if way not in ways:
+            continue
         by = ways[way]
         curves = np.array([by[s][:episodes] for s in sorted(by)])
         kernel = np.ones(win) / win
@@ -91,7 +110,11 @@ def main(argv=None):
         x = np.arange(win - 1, episodes)
         mu = smooth.mean(0)
         se = smooth.std(0, ddof=1) / np.sqrt(len(smooth)) if len(smooth) > 1 else 0 * mu
-        label = {"ppo": "SB3 PPO, shared policy", "gaps-engine": "GAPS (coordinator train)"}
+        label = {
+            "ppo": "SB3 PPO over parallel_env (SuperSuit)",
+            "gaps-engine": "GAPS, coordinator train",
+            "gaps-parallel": "GAPS (numpy) over parallel_env",
+        }
         ax.plot(x, mu, color=colour, label=f"{label[way]} ({len(curves)} seeds)")
         ax.fill_between(x, mu - se, mu + se, color=colour, alpha=0.25, linewidth=0)
     ax.set_xlabel("episode")
