@@ -1,13 +1,14 @@
-"""PPO (examples/ppo_sb3.py) against the engine's GAPS: one table of the curves, a summary
-by blocks of episodes, and a plot.
+"""PPO (examples/ppo_sb3.py) against GAPS: a summary by blocks of episodes and a plot.
 
     python python/examples/plot_ppo.py --ppo python/results/ppo6/ppo-seed*.csv \\
         --gaps runs/gaps6/seed*/curve.csv --out python/results/ppo6
 
-writes ``curves.csv`` (way,seed,episode,reward), ``summary.txt`` and ``ppo-vs-gaps.png``
-(needs matplotlib) in ``--out``. ``--gaps-parallel FILE`` adds numpy GAPS over
-``srmr.parallel_env`` (the environment PPO trains on) from ``compare_engine.py``'s
-``python-parallel.csv`` (one column per seed, each reward times the modules).
+writes ``summary.txt`` and ``ppo-vs-gaps.png`` (needs matplotlib) in ``--out``. GAPS
+curves come as ``coordinator train``'s ``curve.csv`` files (``--gaps``, the seed in the
+path), or as ``compare_engine.py``'s tables, one column per seed, each reward times the
+modules (``--wide gaps-engine=python/results/gaps6/engine.csv``,
+``--wide gaps-parallel=python/results/gaps6/python-parallel.csv``: numpy GAPS over
+``srmr.parallel_env``, the environment PPO trains on).
 """
 
 import argparse
@@ -46,25 +47,19 @@ def seed_of(path):
 def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--ppo", nargs="+", required=True)
-    p.add_argument("--gaps", nargs="+", required=True)
-    p.add_argument("--gaps-parallel", default=None)
+    p.add_argument("--gaps", nargs="*", default=[])
+    p.add_argument("--wide", action="append", default=[], metavar="WAY=FILE")
     p.add_argument("--modules", type=int, default=6)
     p.add_argument("--block", type=int, default=500)
     p.add_argument("--out", required=True)
     a = p.parse_args(argv)
-    ways = {
-        "ppo": {seed_of(f): read_ppo(f) for f in a.ppo},
-        "gaps-engine": {seed_of(f): read_gaps(f) for f in a.gaps},
-    }
-    if a.gaps_parallel:
-        ways["gaps-parallel"] = read_wide(a.gaps_parallel, a.modules)
+    ways = {"ppo": {seed_of(f): read_ppo(f) for f in a.ppo}}
+    if a.gaps:
+        ways["gaps-engine"] = {seed_of(f): read_gaps(f) for f in a.gaps}
+    for w in a.wide:
+        name, _, path = w.partition("=")
+        ways[name] = read_wide(path, a.modules)
     os.makedirs(a.out, exist_ok=True)
-    with open(os.path.join(a.out, "curves.csv"), "w") as f:
-        f.write("way,seed,episode,reward\n")
-        for way, by in ways.items():
-            for s in sorted(by):
-                for k, r in enumerate(by[s]):
-                    f.write(f"{way},{s},{k},{r!r}\n")
     episodes = min(len(c) for by in ways.values() for c in by.values())
     edges = list(range(0, episodes, a.block))
     lines = []
