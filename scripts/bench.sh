@@ -108,7 +108,7 @@ bench_transport() {
 # This build's swarm against another build's (issue 14: what a change to the transport or
 # the loops buys): `scripts/bench.sh against DIR`, DIR holding the other build's
 # coordinator, world-server and agent (e.g. a worktree of another commit, built with
-# `cargo build --workspace --release`, its target/release). The same synchronous swarm
+# `cargo build --workspace --release --features zenoh`, its target/release). The same synchronous swarm
 # (pooled GAPS, T = 50, --seed 1, one core) with each build in turn, pair by pair (the
 # ratio of a pair is taken while the machine's speed is the same), at 6, 20 and 70 agents;
 # episodes/s from the run's own clock (timings.csv); the two curves must be equal.
@@ -197,7 +197,7 @@ bench_rounds() {
 
 if [ "${1:-}" = rounds ]; then
     echo "load average at start: $(cut -d" " -f1-3 /proc/loadavg)"
-    cargo build --release --workspace --bins -q
+    cargo build --release --workspace --bins --features zenoh -q
     load() { cut -d" " -f1 /proc/loadavg; }
     bench_rounds
     exit 0
@@ -206,7 +206,7 @@ fi
 if [ "${1:-}" = against ]; then
     [ -n "${2:-}" ] || { echo "usage: scripts/bench.sh against DIR (another build's target/release)" >&2; exit 2; }
     echo "load average at start: $(cut -d" " -f1-3 /proc/loadavg)"
-    cargo build --release --workspace --bins -q
+    cargo build --release --workspace --bins --features zenoh -q
     load() { cut -d" " -f1 /proc/loadavg; }
     bench_against "$2"
     exit 0
@@ -214,7 +214,7 @@ fi
 
 if [ "${1:-}" = transport ]; then
     echo "load average at start: $(cut -d" " -f1-3 /proc/loadavg)"
-    cargo build --release --workspace --bins -q
+    cargo build --release --workspace --bins --features zenoh -q
     load() { cut -d" " -f1 /proc/loadavg; }
     bench_transport
     exit 0
@@ -232,7 +232,7 @@ echo "$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(npr
 
 echo "load average at start: $(cut -d" " -f1-3 /proc/loadavg) (other work on the machine skews wall-clock figures)"
 echo "== build (release)"
-cargo build --release --workspace --bins -q
+cargo build --release --workspace --bins --features zenoh -q
 cargo build --release -p shared --example ipc_pingpong -q
 [ "${ONLY:-}" = placement ] || cargo bench -p coordinator --bench engine --no-run -q 2>/dev/null || cargo bench -p coordinator --bench engine --no-run
 

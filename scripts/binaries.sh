@@ -7,10 +7,24 @@ if ! command -v cargo >/dev/null 2>&1 && [ -f "$HOME/.cargo/env" ]; then
     # shellcheck disable=SC1091
     . "$HOME/.cargo/env"
 fi
-# The whole workspace, as the README's build: a subset of its packages unifies its
-# dependencies' features differently, so it would rebuild (zenoh and everything above it)
-# and then the README's build would rebuild again.
-cargo build --release --quiet --manifest-path "$srmr_root/Cargo.toml" --workspace
+# The workspace's default members, as the README's build (`cargo build --release`): a
+# subset of its packages would unify its dependencies' features differently, so it would
+# rebuild, and then the README's build would rebuild again. Zenoh only when the caller's
+# options ask for it (`--transport zenoh`) or SRMR_ZENOH=1: the build with the `zenoh`
+# feature (README, "Modules on several machines").
+srmr_features=()
+if [ "${SRMR_ZENOH:-0}" = 1 ]; then
+    srmr_features=(--features zenoh)
+else
+    srmr_prev=""
+    for a in "$@"; do
+        if [ "$a" = --transport=zenoh ] || { [ "$srmr_prev" = --transport ] && [ "$a" = zenoh ]; }; then
+            srmr_features=(--features zenoh)
+        fi
+        srmr_prev=$a
+    done
+fi
+cargo build --release --quiet --manifest-path "$srmr_root/Cargo.toml" "${srmr_features[@]}"
 bins="$(cargo metadata --format-version 1 --no-deps --manifest-path "$srmr_root/Cargo.toml" |
     sed -n 's/.*"target_directory":"\([^"]*\)".*/\1/p')/release"
 if [ ! -x "$bins/coordinator" ]; then

@@ -1,19 +1,14 @@
 //! `agent`: one module of the swarm, in its own process. It knows its module id, its
 //! configuration, its observations and its reward, nothing else: it holds its policy and
 //! learner (the same code as the in-process engine). This binary parses its arguments,
-//! opens the transport (iceoryx2, or Zenoh with `--transport zenoh`) and hands it to the
-//! protocol loop (`agent::node::Agent`).
+//! opens the transport (iceoryx2, or Zenoh with `--transport zenoh` in a build with the
+//! `zenoh` feature) and hands it to the protocol loop (`agent::node::Agent`).
 
 use agent::cli::AgentArgs;
-use agent::node::{Agent, AgentOptions};
+use agent::node::Agent;
 use anyhow::{Context, Result};
 use clap::Parser;
-use shared::config::RunConfig;
-use shared::policy_file::PolicyFile;
-use shared::transport::{IpcTransport, Peer, Transport, TransportKind};
-use std::time::Duration;
-use transport_zenoh::{join, ZenohOptions};
-use transport_zenoh::{TransportArgs, ZenohTransport};
+use shared::transport::{IpcTransport, Peer, Transport, TransportArgs, TransportKind};
 
 #[derive(Parser, Debug, Clone)]
 #[command(
@@ -31,6 +26,7 @@ struct Cli {
 /// `agent --join ENDPOINT --token T --module I`: an agent on another host joins a run
 /// whose coordinator listens at ENDPOINT (`coordinator swarm --transport zenoh
 /// --remote-modules ...` prints the command). Everything else comes over the wire.
+#[cfg(feature = "zenoh")]
 #[derive(Parser, Debug, Clone)]
 #[command(
     name = "agent",
@@ -64,7 +60,14 @@ struct JoinCli {
 fn main() -> std::process::ExitCode {
     shared::init_logging();
     if std::env::args().any(|a| a == "--join" || a.starts_with("--join=")) {
+        #[cfg(not(feature = "zenoh"))]
+        {
+            eprintln!("agent: error: --join: {}", shared::transport::NO_ZENOH);
+            return std::process::ExitCode::FAILURE;
+        }
+        #[cfg(feature = "zenoh")]
         let cli = JoinCli::parse();
+        #[cfg(feature = "zenoh")]
         return match join(&cli) {
             Ok(()) => std::process::ExitCode::SUCCESS,
             Err(e) => {
@@ -102,11 +105,14 @@ fn run(args: &AgentArgs, net: &TransportArgs) -> Result<()> {
             .context(what)?;
             run_on(t, s, args)
         }
+        #[cfg(feature = "zenoh")]
         TransportKind::Zenoh => {
-            let o = net.zenoh_options(&s.layout, me)?;
-            let t = ZenohTransport::open(&s.layout, me, &o).context(what)?;
+            let o = transport_zenoh::zenoh_options(net, &s.layout, me)?;
+            let t = transport_zenoh::ZenohTransport::open(&s.layout, me, &o).context(what)?;
             run_on(t, s, args)
         }
+        #[cfg(not(feature = "zenoh"))]
+        TransportKind::Zenoh => anyhow::bail!("--transport zenoh: {}", shared::transport::NO_ZENOH),
     }
 }
 
@@ -117,6 +123,7 @@ fn run_on<T: Transport>(t: T, s: agent::cli::AgentStart, args: &AgentArgs) -> Re
 }
 
 /// This host's name, for the coordinator's log.
+#[cfg(feature = "zenoh")]
 fn host_name() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|h| h.trim().to_string())
@@ -124,7 +131,14 @@ fn host_name() -> String {
 }
 
 /// Joins the run at `cli.join` and serves its module until the run ends.
+#[cfg(feature = "zenoh")]
 fn join(cli: &JoinCli) -> Result<()> {
+    use agent::node::AgentOptions;
+    use shared::config::RunConfig;
+    use shared::policy_file::PolicyFile;
+    use std::time::Duration;
+    use transport_zenoh::{join, ZenohOptions, ZenohTransport};
+
     let req = join::JoinRequest {
         run_id: cli.run_id.clone(),
         token: cli.token.clone(),

@@ -11,4 +11,5 @@ mod reliability;
 mod rounds;
 mod stages;
 mod swarm;
+#[cfg(feature = "zenoh")]
 mod zenoh;

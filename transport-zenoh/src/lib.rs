@@ -66,7 +66,7 @@ pub mod net;
 mod transport;
 pub mod wire;
 
-pub use child::TransportArgs;
+pub use child::{zenoh_options, ArgsError};
 pub use live::PeerState;
 pub use transport::{
     epoch_now, open_session, session_config, LiveHandle, ZenohOptions, ZenohStateWatcher,

@@ -18,7 +18,8 @@
 //! | `traffic.rs` | the learning messages of each episode (`messages.csv`) |
 //! | `run.rs` | the run: start-up, then the common run loop (`crate::run_loop`) |
 //! | `nodes.rs` | who runs the nodes: local processes (`supervisor.rs`), threads, ... |
-//! | `network.rs` | the run over Zenoh (`--transport zenoh`), remote modules that join |
+//! | `network.rs` | the transport options (`--transport`, `--listen`, `--remote-modules`, ...) |
+//! | `zenoh.rs` | the run over Zenoh (`--transport zenoh`, feature `zenoh`), remote modules that join |
 //! | `placement.rs` | on which cores the processes run (`--placement`) |
 
 mod collect;
@@ -36,6 +37,8 @@ mod state;
 pub mod supervisor;
 pub mod traffic;
 mod world_restart;
+#[cfg(feature = "zenoh")]
+pub mod zenoh;
 
 pub use driver::Driver;
 pub use nodes::{Launch, NodeEvent, NodeState, Nodes, ProcessNodes};

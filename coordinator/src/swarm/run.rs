@@ -68,7 +68,13 @@ impl Prepared {
 /// `logs/`.
 pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<Summary> {
     if let Some(n) = &opts.network {
-        return super::network::run_swarm_zenoh(cfg, dir, opts, n);
+        #[cfg(feature = "zenoh")]
+        return super::zenoh::run_swarm_zenoh(cfg, dir, opts, n);
+        #[cfg(not(feature = "zenoh"))]
+        {
+            let _ = n;
+            anyhow::bail!("--transport zenoh: {}", shared::transport::NO_ZENOH);
+        }
     }
     let placed = super::placement::resolve(opts.placement.as_ref(), cfg.execution)?;
     let prep = Prepared::new(cfg, dir, opts)?;

@@ -33,6 +33,8 @@
 // The two backends need iceoryx2 (the memory backend and the contract suite use the ipc
 // backend's buffer sizes); a build without the `ipc` feature (the Python extension) has
 // the transport's types only.
+#[cfg(feature = "clap")]
+pub mod args;
 #[cfg(all(feature = "ipc", any(test, feature = "contract")))]
 pub mod contract;
 #[cfg(feature = "ipc")]
@@ -54,6 +56,8 @@ use std::time::Duration;
 #[cfg(feature = "ipc")]
 use iceoryx2::prelude::ZeroCopySend;
 
+#[cfg(feature = "clap")]
+pub use args::{TransportArgs, NO_ZENOH};
 #[cfg(feature = "ipc")]
 pub use ipc::{IpcOptions, IpcTransport, StateWatcher};
 #[cfg(feature = "ipc")]
@@ -384,7 +388,8 @@ pub enum TransportKind {
     /// iceoryx2 shared memory: every process on one host.
     #[default]
     Iceoryx2,
-    /// Zenoh over TCP (or TLS): processes on several hosts (crate `transport-zenoh`).
+    /// Zenoh over TCP (or TLS): processes on several hosts (crate `transport-zenoh`,
+    /// in a build with the `zenoh` feature: [`NO_ZENOH`] says how).
     Zenoh,
 }
 

@@ -1,15 +1,16 @@
 //! The world-server: owns the lattice of a swarm and arbitrates moves; `legal-moves`
 //! prints the rules' verdict for a lattice file. `serve` parses its arguments, opens the
-//! transport (iceoryx2, or Zenoh with `--transport zenoh`) and hands it to the protocol
-//! loop (`world::server::World`).
+//! transport (iceoryx2, or Zenoh with `--transport zenoh` in a build with the `zenoh`
+//! feature) and hands it to the protocol loop (`world::server::World`).
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use shared::config::RunConfig;
-use shared::transport::{IpcTransport, Peer, StateBroadcast, Transport, TransportKind};
+use shared::transport::{
+    IpcTransport, Peer, StateBroadcast, Transport, TransportArgs, TransportKind,
+};
 use std::path::PathBuf;
 use std::time::Duration;
-use transport_zenoh::{TransportArgs, ZenohTransport};
 use world::server::{RoundProtocol, World, WorldOptions};
 
 #[derive(Parser)]
@@ -76,11 +77,15 @@ fn serve(args: &ServeArgs) -> Result<()> {
             .context(what)?;
             serve_on(t, cfg, args)
         }
+        #[cfg(feature = "zenoh")]
         TransportKind::Zenoh => {
-            let o = args.net.zenoh_options(&layout, Peer::World)?;
-            let t = ZenohTransport::open(&layout, Peer::World, &o).context(what)?;
+            let o = transport_zenoh::zenoh_options(&args.net, &layout, Peer::World)?;
+            let t =
+                transport_zenoh::ZenohTransport::open(&layout, Peer::World, &o).context(what)?;
             serve_on(t, cfg, args)
         }
+        #[cfg(not(feature = "zenoh"))]
+        TransportKind::Zenoh => bail!("--transport zenoh: {}", shared::transport::NO_ZENOH),
     }
 }
 
