@@ -49,14 +49,7 @@ impl NetworkArgs {
             }
             return Ok(None);
         }
-        #[cfg(not(feature = "zenoh"))]
-        bail!("--transport zenoh: {}", shared::transport::NO_ZENOH);
-        #[cfg(feature = "zenoh")]
-        {
-            use anyhow::Context;
-            transport_zenoh::net::parse(&self.listen)
-                .with_context(|| format!("--listen {}", self.listen))?;
-        }
+        check_listen(&self.listen)?;
         Ok(Some(Network {
             listen: self.listen.clone(),
             remote: self.remote_modules.clone(),
@@ -64,4 +57,18 @@ impl NetworkArgs {
             zenoh_config: self.zenoh_config.clone(),
         }))
     }
+}
+
+/// Whether `--listen` names an endpoint Zenoh can listen on.
+#[cfg(feature = "zenoh")]
+fn check_listen(listen: &str) -> Result<()> {
+    use anyhow::Context;
+    transport_zenoh::net::parse(listen).with_context(|| format!("--listen {listen}"))?;
+    Ok(())
+}
+
+/// A build without Zenoh refuses `--transport zenoh`.
+#[cfg(not(feature = "zenoh"))]
+fn check_listen(_: &str) -> Result<()> {
+    bail!("--transport zenoh: {}", shared::transport::NO_ZENOH)
 }
