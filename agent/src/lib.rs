@@ -12,6 +12,7 @@ pub mod init;
 pub mod learner;
 pub mod node;
 pub mod policy;
+pub mod reference_gait;
 pub mod sampler;
 
 pub use counts::{Counts, SparseCounts};

@@ -3,6 +3,7 @@
 
 mod agreement;
 mod cli;
+mod committed;
 mod crash;
 mod experiment;
 mod placement;
