@@ -250,6 +250,35 @@ mod tests {
         }
     }
 
+    /// The searched tables are the files of docs/results/reference-gait/tables/.
+    #[test]
+    fn searched_tables_are_the_committed_files() {
+        let files = [
+            (
+                "searched-6",
+                include_str!("../../docs/results/reference-gait/tables/searched-6.txt"),
+            ),
+            (
+                "searched-70",
+                include_str!("../../docs/results/reference-gait/tables/searched-70.txt"),
+            ),
+            (
+                "searched-200",
+                include_str!("../../docs/results/reference-gait/tables/searched-200.txt"),
+            ),
+        ];
+        assert_eq!(files.len(), SEARCHED.len());
+        for (name, text) in files {
+            let want: Vec<u8> = text
+                .trim()
+                .split(',')
+                .map(|f| f.parse().expect("an action index"))
+                .collect();
+            let s = SEARCHED.iter().find(|s| s.name == name).expect("listed");
+            assert_eq!(s.table.to_vec(), want, "{name}");
+        }
+    }
+
     /// The reference at a size is a table of the candidates, and `policy` plays it.
     #[test]
     fn the_reference_of_each_measured_size_is_a_candidate() {

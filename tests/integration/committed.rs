@@ -1,6 +1,7 @@
 //! Today's build still gives the committed results (issue 24): the `fig2a` experiment
 //! of docs/RESULTS.md (10 runs x 10,000 episodes of GAPS, IGAPS and LLGAPS at 6
 //! modules, seed 1, the smallest experiment the page reports) is run again, and its CSVs
+//! (`curves.csv` included)
 //! are compared with `docs/results/fig2a/` field by field, all but the wall-clock
 //! columns (`seconds`, `seconds_per_run`).
 
@@ -53,7 +54,13 @@ fn fig2a_reproduces_the_committed_csvs() {
     )
     .ok();
     let committed = repo_root().join("docs/results/fig2a");
-    for f in ["runs.csv", "summary.csv", "tests.csv", "baselines.csv"] {
+    for f in [
+        "runs.csv",
+        "summary.csv",
+        "tests.csv",
+        "baselines.csv",
+        "curves.csv",
+    ] {
         let (want, got) = (
             without_times(&committed.join(f)),
             without_times(&out.join(f)),
