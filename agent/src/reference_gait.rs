@@ -9,7 +9,7 @@
 //!   so the bottom is a lane as good as the top. This rule plays the hand-coded rules and,
 //!   where none applies, their mirror image (North and South exchanged): modules run East
 //!   along the top and along the bottom and roll over the front corners.
-//! - **Searched tables** ([`SEARCHED`]): the tables found by a coordinate ascent over
+//! - **Searched tables** ([`SEARCHED`], at 6, 20, 70 and 200 modules): the tables found by a coordinate ascent over
 //!   the 256 entries (`coordinator/examples/reference_gait.rs`, `search`), each at one
 //!   robot size, on search seeds that are never used to measure. A search changes one
 //!   observation's action at a time and keeps the change when the mean reward rises.
@@ -257,6 +257,10 @@ mod tests {
             (
                 "searched-6",
                 include_str!("../../docs/results/reference-gait/tables/searched-6.txt"),
+            ),
+            (
+                "searched-20",
+                include_str!("../../docs/results/reference-gait/tables/searched-20.txt"),
             ),
             (
                 "searched-70",

@@ -13,6 +13,12 @@ pub const SEARCHED: &[Searched] = &[
         table: [8,1,8,2,1,8,3,3,8,1,8,2,1,8,8,8,3,8,3,8,8,8,8,8,2,8,2,8,1,8,8,8,8,1,8,2,8,8,8,8,8,1,8,2,8,8,8,8,3,8,3,8,8,8,8,8,2,8,2,8,1,8,0,8,8,1,8,2,8,8,8,8,8,1,8,2,8,8,8,8,3,8,3,8,8,8,8,8,2,8,2,8,8,8,8,8,8,4,4,4,8,8,8,8,4,4,4,4,8,8,8,8,3,8,3,8,8,8,8,8,2,8,2,8,1,8,8,8,8,1,8,2,8,8,8,3,8,1,8,2,8,8,8,8,3,8,3,8,8,8,8,8,2,8,2,8,8,8,8,8,8,1,8,2,8,8,8,8,8,1,8,2,8,8,8,8,3,8,3,8,8,8,8,8,2,8,2,8,8,8,8,8,0,1,0,2,8,8,8,3,0,1,0,2,8,8,8,8,3,8,3,8,8,8,8,8,2,8,2,8,8,8,8,8,8,1,4,2,8,8,8,8,4,4,4,4,8,8,8,8,8,8,3,8,8,8,8,8,2,8,2,8,8,8,8,8],
     },
     Searched {
+        name: "searched-20",
+        modules: 20,
+        command: "reference_gait search --modules 20 --seeds 16 --episodes 2 --sweeps 4 --start table --table chain-70.txt (chain-70.txt: reference_gait search --modules 70 --seeds 12 --episodes 2 --sweeps 5 --start hand-coded)",
+        table: [8,1,8,2,1,7,3,8,8,8,8,2,4,8,8,8,3,5,5,7,8,8,8,7,2,8,2,2,1,8,0,7,8,1,8,8,1,8,3,3,8,8,8,8,8,8,0,8,3,7,6,8,6,8,8,8,2,6,2,8,8,8,6,8,5,8,8,5,8,8,7,8,5,8,8,8,5,8,8,8,3,8,8,8,1,8,7,8,8,8,2,8,8,8,8,8,4,1,4,4,8,4,3,8,4,4,4,4,4,8,8,4,3,8,3,8,1,8,7,8,2,8,2,2,8,8,0,8,8,1,8,2,1,3,0,3,8,6,8,6,8,8,0,6,3,3,3,2,5,8,5,8,2,2,2,2,5,8,0,8,8,6,8,6,8,6,3,6,8,8,8,8,8,8,4,8,8,3,3,6,6,8,8,8,2,8,8,2,1,8,8,8,0,1,0,2,8,3,0,8,8,8,8,2,8,5,8,8,8,8,3,2,8,8,8,8,2,2,2,2,8,8,0,8,4,1,0,2,1,4,8,8,0,1,0,4,0,8,8,8,3,8,8,8,0,8,8,8,2,8,2,2,8,8,8,8],
+    },
+    Searched {
         name: "searched-70",
         modules: 70,
         command: "reference_gait search --modules 70 --seeds 16 --episodes 2 --sweeps 6 --start table --table first-70.txt (first-70.txt: an earlier version of the search, which kept the first improving action of an observation instead of the best, --modules 70 --seeds 8 --episodes 2 --sweeps 4 from the hand-coded policy)",
@@ -29,7 +35,7 @@ pub const SEARCHED: &[Searched] = &[
 /// The reference at each measured size: the candidate with the highest mean reward there.
 pub const REFERENCE_BY_SIZE: &[(u32, &str)] = &[
     (6, "searched-6"),
-    (20, "two-lane"),
+    (20, "searched-20"),
     (70, "searched-200"),
     (200, "searched-200"),
 ];

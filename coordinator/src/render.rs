@@ -252,6 +252,12 @@ pub fn run(args: RenderArgs) -> Result<()> {
         shared::policy_file::Representation::Features { set } => {
             format!("log-linear policy ({set})")
         }
+        // The reference gait's files say so in their note (agent::reference_gait).
+        shared::policy_file::Representation::Deterministic
+            if pf.note.starts_with("reference gait") =>
+        {
+            "reference gait".to_string()
+        }
         shared::policy_file::Representation::Deterministic => "hand-coded policy".to_string(),
     };
     let tr = simulate(policy, lattice, args.steps, args.seed, beta, &what);
