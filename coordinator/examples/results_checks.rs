@@ -500,13 +500,10 @@ fn main() -> Result<()> {
 mod tests {
     use super::*;
 
-    /// Ten events at 1..10, no censoring: S = 0.9, 0.8, ..., the median 5. The log-log
-    /// band at t = 3 (S = 0.7, Greenwood sum 1/90 + 1/72 + 1/56) has its lower end
-    /// 0.7^exp(1.96 * 0.18426 / 0.35667) = 0.348 (<= 0.5, so the interval starts at 3 or
-    /// before) and at t = 2 (S = 0.8, sum 1/90 + 1/72) 0.8^exp(1.96 * 0.15811 / 0.22314)
-    /// = 0.409, also <= 0.5; at t = 1 (S = 0.9, sum 1/90) 0.9^exp(1.96 * 0.10541 /
-    /// 0.10536) = 0.9^7.10 = 0.473: the lower limit is 1. The upper end at t = 8
-    /// (S = 0.2) is 0.2^exp(-1.96 * sqrt(sum_{k<=8} 1/((11-k)(10-k))) / 1.6094) ...
+    /// Ten events at 1..10, no censoring: S = 0.9, 0.8, ..., the median 5. The lower end
+    /// of the log-log band at t = 1 (S = 0.9, Greenwood sum 1/90) is
+    /// 0.9^exp(1.96 * 0.10541 / 0.10536) = 0.9^7.10 = 0.473 <= 0.5: the interval's lower
+    /// limit is 1. Its upper limit is worked out in the test.
     #[test]
     fn median_interval_of_ten_uncensored_events() {
         let obs: Vec<Obs> = (1..=10).map(|t| (f64::from(t), true)).collect();
