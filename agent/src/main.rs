@@ -74,10 +74,12 @@ fn main() -> std::process::ExitCode {
         };
     }
     let cli = Cli::parse();
+    let parent = shared::guard::ParentWatch::this_process();
     let result = run(&cli.args, &cli.net);
-    // The endpoint is closed: the run's last process removes its files.
+    // The endpoint is closed: without a coordinator, the run's last process removes its
+    // files.
     if cli.net.transport == TransportKind::Iceoryx2 {
-        shared::transport::sweep::leave(&cli.args.run_id);
+        shared::transport::sweep::leave_orphaned(&cli.args.run_id, &parent, Duration::ZERO);
     }
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -97,7 +99,7 @@ fn run(args: &AgentArgs, net: &TransportArgs) -> Result<()> {
             let t: IpcTransport = IpcTransport::open(
                 &s.layout,
                 me,
-                &shared::transport::sweep::child_ipc_options(),
+                &shared::transport::sweep::agent_ipc_options(),
             )
             .context(what)?;
             run_on(t, s, args)

@@ -164,7 +164,14 @@ impl<T: Transport> Agent<T> {
                 },
                 Some(Incoming::Ctrl(bytes)) => self.control_mid_episode(&bytes)?,
                 None => {
-                    if started.elapsed() > Duration::from_secs(2)
+                    // A watched agent leaves the world-server to the coordinator (it stops
+                    // the run's processes when the world dies: shared::guard) and looks
+                    // at its parent only; otherwise the transport's liveness, after 2 s.
+                    if self.opts.parent.is_supervised() {
+                        if self.opts.parent.gone() {
+                            return Err(AgentError::OrphanedParent);
+                        }
+                    } else if started.elapsed() > Duration::from_secs(2)
                         && !self.t.peer_alive(Peer::World)?
                     {
                         return Err(AgentError::WorldGone);

@@ -149,13 +149,25 @@ impl<T: Transport> Agent<T> {
         let mut last_check = Instant::now();
         let orphan = self.opts.orphan_timeout;
         loop {
-            let wait = if self.agreeing() { 100 } else { 500 };
-            let Some(msg) = self.t.recv(Duration::from_millis(wait))? else {
+            // An agent the coordinator started sleeps in the kernel between messages; it
+            // wakes once per `orphan` to look at its parent id (a fallback: the kernel's
+            // parent-death signal ends it first). Learning by agreement wakes more often
+            // to find neighbours that stall.
+            let wait = if self.agreeing() {
+                Duration::from_millis(100)
+            } else if self.opts.parent.is_supervised() {
+                orphan.max(Duration::from_millis(100))
+            } else {
+                Duration::from_millis(500)
+            };
+            let Some(msg) = self.t.recv(wait)? else {
                 self.agreement_idle()?;
                 // Orphan guard. A coordinator that is this process's parent is gone when
-                // the parent id changes, which one system call tells. The transport's
-                // liveness (iceoryx2: a scan of the run's nodes, to see the world-server
-                // too) costs more, so an idle agent asks only after `orphan` of silence
+                // the parent id changes, which one system call tells; such an agent asks
+                // nothing else (the coordinator watches the world-server and stops the
+                // run's processes when it dies: shared::guard). An agent with no parent to
+                // watch (started by hand) asks the transport's liveness, which costs more
+                // (iceoryx2: a scan of the run's nodes), only after `orphan` of silence
                 // and then at most every 5 x `orphan`. Before the first turn the
                 // world-server may still be starting.
                 if self.opts.parent.gone() {
@@ -165,7 +177,10 @@ impl<T: Transport> Agent<T> {
                     );
                     return Err(AgentError::OrphanedParent);
                 }
-                if last_heard.elapsed() <= orphan || last_check.elapsed() < orphan * 5 {
+                if self.opts.parent.is_supervised()
+                    || last_heard.elapsed() <= orphan
+                    || last_check.elapsed() < orphan * 5
+                {
                     continue;
                 }
                 last_check = Instant::now();

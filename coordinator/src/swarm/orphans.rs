@@ -1,22 +1,33 @@
 //! The swarm's processes do not outlive the coordinator: each gets a parent-death signal,
-//! set between fork and exec (Linux `PR_SET_PDEATHSIG`). The signal is SIGTERM, which
-//! the world-server and the agents catch (`shared::transport::sweep::child_ipc_options`):
-//! their blocked `recv` returns, they close their endpoints and the last of them removes
-//! the run's files. Their parent-pid guard stays as the fallback (other systems, or a
-//! signal lost).
+//! set between fork and exec (Linux `PR_SET_PDEATHSIG`).
+//!
+//! * An agent gets **SIGKILL**: it holds nothing the run needs once the coordinator is gone
+//!   (the checkpoints are the coordinator's), so the kernel ends it at once, however many
+//!   there are and however busy the machine is. (With SIGTERM each of a thousand agents
+//!   had to be scheduled, close its endpoint and look for other live nodes: 34-42 s on one
+//!   core, issue 23.)
+//! * The world-server gets **SIGTERM**, which it catches
+//!   (`shared::transport::sweep::child_ipc_options`): its blocked `recv` returns, it closes
+//!   its endpoint, waits (a few seconds at most) for the agents' nodes to be gone and
+//!   removes the run's files (`shared::transport::sweep::leave_orphaned`).
+//!
+//! Their parent-pid guard stays as the fallback (other systems, or a signal lost).
 //!
 //! Linux sends the signal when the *thread* that forked the child ends, not the process:
 //! the driver starts every process of a run from the thread that runs it, which outlives
 //! them (`Supervisor::finish` waits for them).
 
-/// The signal the swarm's processes get when the coordinator dies.
+/// The signal the world-server gets when the coordinator dies.
 pub const PARENT_DEATH_SIGNAL: i32 = libc::SIGTERM;
 
+/// The signal an agent gets when the coordinator dies.
+pub const AGENT_PARENT_DEATH_SIGNAL: i32 = libc::SIGKILL;
+
 /// Runs in the child between fork and exec (async-signal-safe calls only, no
-/// allocation): asks for [`PARENT_DEATH_SIGNAL`] when the parent dies, then checks that
-/// the parent (`parent`, its pid taken before the fork) has not died already, in which
-/// case the signal would never come and the child does not start.
-pub fn die_with_parent(parent: u32) -> std::io::Result<()> {
+/// allocation): asks for `signal` when the parent dies, then checks that the parent
+/// (`parent`, its pid taken before the fork) has not died already, in which case the
+/// signal would never come and the child does not start.
+pub fn die_with_parent(parent: u32, signal: i32) -> std::io::Result<()> {
     #[cfg(target_os = "linux")]
     {
         // SAFETY: prctl and getppid are async-signal-safe system calls; no memory is
@@ -24,7 +35,7 @@ pub fn die_with_parent(parent: u32) -> std::io::Result<()> {
         unsafe {
             if libc::prctl(
                 libc::PR_SET_PDEATHSIG,
-                PARENT_DEATH_SIGNAL as libc::c_ulong,
+                signal as libc::c_ulong,
                 0 as libc::c_ulong,
                 0 as libc::c_ulong,
                 0 as libc::c_ulong,
@@ -38,7 +49,7 @@ pub fn die_with_parent(parent: u32) -> std::io::Result<()> {
         }
     }
     #[cfg(not(target_os = "linux"))]
-    let _ = parent;
+    let _ = (parent, signal);
     Ok(())
 }
 
@@ -58,7 +69,7 @@ mod tests {
             cmd.arg("30");
             // SAFETY: die_with_parent makes async-signal-safe calls only.
             unsafe {
-                cmd.pre_exec(move || die_with_parent(parent));
+                cmd.pre_exec(move || die_with_parent(parent, PARENT_DEATH_SIGNAL));
             }
             cmd.spawn().expect("spawn sleep")
         })
@@ -86,7 +97,7 @@ mod tests {
         let not_parent = std::process::id().wrapping_add(1);
         // SAFETY: as above.
         unsafe {
-            cmd.pre_exec(move || die_with_parent(not_parent));
+            cmd.pre_exec(move || die_with_parent(not_parent, PARENT_DEATH_SIGNAL));
         }
         let err = cmd.spawn().expect_err("refused");
         assert_eq!(err.raw_os_error(), Some(libc::ESRCH), "{err}");

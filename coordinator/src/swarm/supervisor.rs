@@ -100,12 +100,19 @@ impl Supervisor {
             .process_group(0)
             .kill_on_drop(true);
         let parent = std::process::id();
+        // The child knows it is supervised (it then watches nothing but its parent id:
+        // shared::guard) when its parent is the pid this names.
+        cmd.env(shared::guard::SUPERVISOR_ENV, parent.to_string());
+        let death_signal = match who {
+            Peer::Agent(_) => super::orphans::AGENT_PARENT_DEATH_SIGNAL,
+            _ => super::orphans::PARENT_DEATH_SIGNAL,
+        };
         // Built before the fork: applying it allocates nothing.
         let affinity = cores.map(CpuSet::affinity);
         // SAFETY: the closure makes async-signal-safe system calls only.
         unsafe {
             cmd.pre_exec(move || {
-                super::orphans::die_with_parent(parent)?;
+                super::orphans::die_with_parent(parent, death_signal)?;
                 match &affinity {
                     Some(a) => a.apply(0),
                     None => Ok(()),
@@ -184,20 +191,35 @@ impl Supervisor {
         }
     }
 
-    /// Waits up to `grace` for every child to exit on its own, then kills the rest.
+    /// Waits up to `grace` for every child to exit on its own, then kills the rest, all at
+    /// once, and waits (2 s at most) for the kernel to end them.
     pub fn finish(mut self, grace: Duration) {
         let done = std::mem::take(&mut self.done);
         let pids = self.pids.clone();
         self.rt.block_on(async move {
             let deadline = tokio::time::Instant::now() + grace;
+            let mut late = Vec::new();
             for (who, mut rx) in done {
                 if tokio::time::timeout_at(deadline, &mut rx).await.is_err() {
-                    tracing::warn!(%who, "did not exit in time; killing it");
-                    if let Some(&pid) = pids.get(&who) {
-                        signal_pid(pid, 9);
-                    }
-                    let _ = tokio::time::timeout(Duration::from_secs(2), &mut rx).await;
+                    late.push((who, rx));
                 }
+            }
+            if !late.is_empty() {
+                let names: Vec<String> = late.iter().map(|(w, _)| w.to_string()).collect();
+                tracing::warn!(
+                    count = late.len(),
+                    who = names.join(" "),
+                    "did not exit in time; killing them"
+                );
+            }
+            for (who, _) in &late {
+                if let Some(&pid) = pids.get(who) {
+                    signal_pid(pid, 9);
+                }
+            }
+            let deadline = tokio::time::Instant::now() + Duration::from_secs(2);
+            for (_, mut rx) in late {
+                let _ = tokio::time::timeout_at(deadline, &mut rx).await;
             }
         });
         self.rt.shutdown_timeout(Duration::from_secs(2));

@@ -51,6 +51,46 @@ pub fn child_ipc_options() -> IpcOptions {
     }
 }
 
+/// The iceoryx2 options of an agent the coordinator starts: iceoryx2 installs no signal
+/// handler, so a blocked `recv` sleeps in the kernel for its whole timeout (with
+/// [`child_ipc_options`] it wakes every 100 ms to look at the termination flag: ten
+/// wake-ups a second per agent). The agent needs no clean exit on a signal: the kernel
+/// ends it with SIGKILL when the coordinator dies (its parent-death signal), SIGTERM keeps
+/// its default action, and the run's files are removed by the coordinator, or by the
+/// world-server when the coordinator is gone ([`leave_orphaned`]).
+pub fn agent_ipc_options() -> IpcOptions {
+    IpcOptions::default()
+}
+
+/// How long [`leave_orphaned`] waits, at most, for the run's other processes to be gone.
+pub const ORPHAN_LEAVE_PATIENCE: Duration = Duration::from_secs(3);
+
+/// Called by a process of run `run_id` the coordinator started, after it closed its
+/// endpoint. While its parent (the coordinator, `supervised`) lives, nothing: the
+/// coordinator removes the run's files once every process is gone, in one pass (a
+/// thousand agents each looking for live nodes as they leave cost N² on the way out).
+/// Otherwise ([`last_one_out`]) it removes the run's files if no process of the run is
+/// alive any more, looking again for up to `patience` while some still are: the
+/// world-server, told by its parent-death signal that the coordinator died, waits so for
+/// the agents the kernel is killing at the same moment.
+pub fn leave_orphaned(run_id: &str, parent: &crate::guard::ParentWatch, patience: Duration) {
+    if parent.is_supervised() && !parent.gone() {
+        return;
+    }
+    let t0 = Instant::now();
+    loop {
+        match last_one_out(run_id) {
+            Ok(Some(_)) => return,
+            Ok(None) if t0.elapsed() < patience => std::thread::sleep(Duration::from_millis(50)),
+            Ok(None) => return,
+            Err(e) => {
+                tracing::warn!(run = run_id, error = %e, "could not remove the run's files");
+                return;
+            }
+        }
+    }
+}
+
 /// Holds [`SWEEP_LOCK`] (an `flock`) while alive; `None` inside when it could not be
 /// had in time (the removal goes ahead: every step of it tolerates a racing one).
 struct SweepLock(#[allow(dead_code)] Option<std::fs::File>);

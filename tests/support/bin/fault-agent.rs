@@ -27,9 +27,11 @@ struct Cli {
 fn main() -> std::process::ExitCode {
     shared::init_logging();
     let cli = Cli::parse();
+    let parent = shared::guard::ParentWatch::this_process();
     let result = run(&cli);
-    // The endpoint is closed: the run's last process removes its files.
-    shared::transport::sweep::leave(&cli.args.run_id);
+    // The endpoint is closed: without a coordinator, the run's last process removes its
+    // files.
+    shared::transport::sweep::leave_orphaned(&cli.args.run_id, &parent, std::time::Duration::ZERO);
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
@@ -49,7 +51,7 @@ fn run(cli: &Cli) -> Result<()> {
     let t: IpcTransport = IpcTransport::open(
         &s.layout,
         Peer::Agent(args.module),
-        &shared::transport::sweep::child_ipc_options(),
+        &shared::transport::sweep::agent_ipc_options(),
     )
     .context("opening the agent's endpoint")?;
     let t = FaultyTransport::new(t, fault, args.agents, Host::Process);

@@ -119,10 +119,17 @@ fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Serve(args) => {
+            let parent = shared::guard::ParentWatch::this_process();
             let result = serve(&args);
-            // The endpoint is closed: the run's last process removes its files.
+            // The endpoint is closed: without a coordinator (it was killed: this process
+            // got its parent-death signal), the world-server waits for the agents the
+            // kernel is killing and removes the run's files.
             if args.net.transport == TransportKind::Iceoryx2 {
-                shared::transport::sweep::leave(&args.run_id);
+                shared::transport::sweep::leave_orphaned(
+                    &args.run_id,
+                    &parent,
+                    shared::transport::sweep::ORPHAN_LEAVE_PATIENCE,
+                );
             }
             result
         }

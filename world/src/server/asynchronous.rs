@@ -5,7 +5,7 @@
 use super::{World, WorldError};
 use shared::messages::agent_to_world::AgentToWorld;
 use shared::messages::world_to_agent::WorldToAgent;
-use shared::transport::{Incoming, Peer, StateBroadcast, Transport};
+use shared::transport::{Incoming, StateBroadcast, Transport};
 use std::time::{Duration, Instant};
 
 impl<T: Transport + StateBroadcast> World<T> {
@@ -160,7 +160,7 @@ impl<T: Transport + StateBroadcast> World<T> {
         if silent.is_empty() {
             return Ok(());
         }
-        if !self.t.peer_alive(Peer::Coordinator)? {
+        if !self.coordinator_alive()? {
             return Err(WorldError::SilentWithoutCoordinator {
                 episode,
                 silent,
@@ -168,13 +168,7 @@ impl<T: Transport + StateBroadcast> World<T> {
             });
         }
         for id in silent {
-            let alive = self.t.peer_alive(Peer::Agent(id))?;
-            tracing::warn!(
-                id,
-                taken = self.core.taken(id),
-                alive,
-                "asynchronous episode"
-            );
+            tracing::warn!(id, taken = self.core.taken(id), "asynchronous episode");
             self.report_silent(id, episode)?;
             self.core.give_up(id);
         }

@@ -161,6 +161,16 @@ impl<T: Transport + StateBroadcast> World<T> {
         self.agents
     }
 
+    /// Whether the coordinator is there: for a world-server the coordinator started, its
+    /// parent id tells (one system call); otherwise the transport's liveness (iceoryx2: a
+    /// scan of the run's nodes, which grows with N: shared::guard).
+    pub(super) fn coordinator_alive(&self) -> Result<bool, WorldError> {
+        if self.opts.parent.is_supervised() {
+            return Ok(!self.opts.parent.gone());
+        }
+        Ok(self.t.peer_alive(Peer::Coordinator)?)
+    }
+
     /// Says hello to the coordinator and serves episodes until it says `Shutdown`.
     pub fn serve(mut self) -> Result<(), WorldError> {
         if !self
@@ -183,7 +193,9 @@ impl<T: Transport + StateBroadcast> World<T> {
                 if self.opts.parent.gone() {
                     return Err(WorldError::OrphanedParent);
                 }
-                if last_check.elapsed() < Duration::from_secs(10) {
+                if self.opts.parent.is_supervised()
+                    || last_check.elapsed() < Duration::from_secs(10)
+                {
                     continue;
                 }
                 last_check = Instant::now();

@@ -99,17 +99,18 @@ impl<T: Transport + StateBroadcast> World<T> {
         episode: u32,
         step: u32,
     ) -> Result<TurnEnd, WorldError> {
-        let alive = self.t.peer_alive(Peer::Agent(id))?;
-        if !self.t.peer_alive(Peer::Coordinator)? {
+        if !self.coordinator_alive()? {
             return Err(WorldError::AgentSilent {
                 module: id,
                 episode,
                 step,
                 timeout: self.opts.turn_timeout,
-                alive,
+                alive: self.t.peer_alive(Peer::Agent(id))?,
             });
         }
-        tracing::warn!(id, step, alive, "synchronous turn");
+        // The coordinator decides; whether the process lives it knows better (its child's
+        // exit), so no scan of the transport's nodes here.
+        tracing::warn!(id, step, "synchronous turn");
         self.report_silent(id, episode)?;
         Ok(TurnEnd::Inert)
     }
