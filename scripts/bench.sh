@@ -11,6 +11,7 @@
 #   scripts/bench.sh transport       # only the swarm over iceoryx2 against Zenoh
 #   scripts/bench.sh against DIR     # this build's swarm against another build's (DIR: its target/release)
 #   scripts/bench.sh rounds          # only the three ways to play a synchronous round (--rounds)
+#   scripts/bench.sh scale           # only the swarm at 6, 70, 300 and 1,000 agents and the engine at 10^4-10^6
 #
 # Builds with CARGO_TARGET_DIR (default: target). Writes its raw outputs to
 # ${BENCH_OUT:-runs/bench}/.
@@ -194,6 +195,91 @@ bench_rounds() {
     echo "  world's frames to the agents for their turns per turn (YourTurn; RoundStart and Recheck; Look);"
     echo "  every run: $OUT/rounds.txt"
 }
+
+# A thousand agent processes (issue 23): the same synchronous swarm (pooled GAPS, T = 50,
+# --seed 1, default placement) at 6, 70, 300 and 1,000 agents: start-up (every agent's
+# endpoint open; the first episode's row written), episodes/s and the cost per agent per
+# episode from timings.csv, the CPU of all agents while idle (the coordinator stopped
+# with SIGSTOP for 5 s after the first episode), RSS and PSS per agent (smaps_rollup, the
+# mean of up to 20 agents), and the curve against the engine's; the load beside each. Then
+# the engine alone at 10^4, 10^5 and 10^6 modules (one episode of 5 rounds each).
+scale_ticks() { awk '{print $14+$15}' /proc/"$1"/stat 2>/dev/null || echo 0; }
+bench_scale() {
+    local n e d c t0 l up first pids before after per rss pss k p
+    declare -A EP=([6]=200 [70]=30 [300]=10 [1000]=10)
+    [ "$QUICK" = 1 ] && EP=([6]=50 [70]=10 [300]=4 [1000]=4)
+    echo
+    echo "== scale: the synchronous swarm from 6 to 1,000 agents (pooled GAPS, T = 50, --seed 1, default placement)"
+    printf '%6s %8s %9s %9s %10s %13s %11s %9s %9s %7s %6s\n' agents episodes "up (s)" "1st ep (s)" episodes/s "ms/agent/ep" "idle CPU %" "RSS kB" "PSS kB" curve load
+    for n in 6 70 300 1000; do
+        e=${EP[$n]}
+        d=$OUT/scale$n
+        rm -rf "$d" "$d-engine"
+        l=$(load)
+        "$B/coordinator" train --modules "$n" --episodes "$e" --seed 1 --out "$d-engine" >"$d-engine.log" 2>&1
+        t0=$(date +%s%N)
+        "$B/coordinator" swarm --modules "$n" --episodes "$e" --seed 1 --out "$d" >"$d.log" 2>&1 &
+        c=$!
+        up=- first=-
+        while kill -0 "$c" 2>/dev/null; do
+            if [ "$up" = - ] && [ "$(pgrep -P "$c" -x agent | wc -l)" -ge "$n" ]; then
+                up=$(awk -v t="$(( $(date +%s%N) - t0 ))" 'BEGIN{printf "%.1f", t/1e9}')
+            fi
+            if [ -f "$d/curve.csv" ] && [ "$(wc -l <"$d/curve.csv")" -ge 2 ]; then
+                first=$(awk -v t="$(( $(date +%s%N) - t0 ))" 'BEGIN{printf "%.1f", t/1e9}')
+                break
+            fi
+            sleep 0.1
+        done
+        pids=$(pgrep -P "$c" -x agent)
+        kill -STOP "$c"
+        sleep 1
+        before=0; for p in $pids; do before=$((before + $(scale_ticks "$p"))); done
+        sleep 5
+        after=0; for p in $pids; do after=$((after + $(scale_ticks "$p"))); done
+        rss=0; pss=0; k=0
+        for p in $(echo "$pids" | head -20); do
+            rss=$((rss + $(awk '/^Rss:/{print $2}' /proc/"$p"/smaps_rollup 2>/dev/null || echo 0)))
+            pss=$((pss + $(awk '/^Pss:/{print $2}' /proc/"$p"/smaps_rollup 2>/dev/null || echo 0)))
+            k=$((k + 1))
+        done
+        kill -CONT "$c"
+        wait "$c" || echo "  !! the $n-agent swarm failed: $(tail -1 "$d.log")"
+        per=$(awk -F, '$1=="per_episode"{print $2}' "$d/timings.csv" 2>/dev/null)
+        local same=differs
+        cmp -s "$d/curve.csv" "$d-engine/curve.csv" && same="= engine"
+        awk -v n="$n" -v e="$e" -v up="$up" -v f="$first" -v per="${per:-0}" -v ticks=$((after - before)) \
+            -v rss=$((rss / (k > 0 ? k : 1))) -v pss=$((pss / (k > 0 ? k : 1))) -v same="$same" -v l="$l" 'BEGIN{
+            printf "%6d %8d %9s %9s %10.2f %13.3f %11.2f %9d %9d %7s %6s\n", n, e, up, f, (per > 0 ? 1/per : 0),
+                per*1e3/n, ticks/5, rss, pss, same, l }'
+        echo "  $n agents: load $l at start, $(load) at the end; $(grep -c 'failed (' "$d.log") agents failed" >>"$OUT/scale.txt"
+    done
+    echo "  up: every agent process started; 1st ep: the first episode's row written (both from the launch);"
+    echo "  idle CPU: all agents together over 5 s with the coordinator stopped (% of one core);"
+    echo "  ms/agent/ep: timings.csv's per_episode over the agents"
+    echo
+    echo "== scale: the engine alone (coordinator train, 1 episode of 5 rounds)"
+    printf '%9s %10s %14s %6s\n' modules "wall (s)" "max RSS (MB)" load
+    for n in 10000 100000 1000000; do
+        d=$OUT/scale-engine$n
+        rm -rf "$d"
+        l=$(load)
+        t0=$(date +%s%N)
+        if /usr/bin/time -f %M -o "$d.rss" timeout 600 "$B/coordinator" train --modules "$n" --episodes 1 --steps 5 --seed 1 --checkpoint-every 0 --out "$d" >"$d.log" 2>&1; then
+            awk -v t="$(( $(date +%s%N) - t0 ))" -v m="$(tail -1 "$d.rss")" -v n="$n" -v l="$l" 'BEGIN{printf "%9d %10.1f %14.0f %6s\n", n, t/1e9, m/1024, l}'
+        else
+            echo "  $n modules: failed or over 600 s: $(tail -1 "$d.log")"
+        fi
+    done
+}
+
+if [ "${1:-}" = scale ]; then
+    echo "load average at start: $(cut -d" " -f1-3 /proc/loadavg)"
+    cargo build --release --workspace --bins -q
+    load() { cut -d" " -f1 /proc/loadavg; }
+    bench_scale
+    exit 0
+fi
 
 if [ "${1:-}" = rounds ]; then
     echo "load average at start: $(cut -d" " -f1-3 /proc/loadavg)"

@@ -74,6 +74,10 @@ fn main() -> std::process::ExitCode {
         };
     }
     let cli = Cli::parse();
+    if let Err(e) = shared::guard::die_with_supervisor(shared::guard::AGENT_PARENT_DEATH_SIGNAL) {
+        eprintln!("agent {}: error: {e}", cli.args.module);
+        return std::process::ExitCode::FAILURE;
+    }
     let parent = shared::guard::ParentWatch::this_process();
     let result = run(&cli.args, &cli.net);
     // The endpoint is closed: without a coordinator, the run's last process removes its

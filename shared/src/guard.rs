@@ -62,3 +62,61 @@ impl ParentWatch {
             .is_some_and(|p| std::os::unix::process::parent_id() != p)
     }
 }
+
+/// The signal the world-server asks for when the coordinator dies: it catches it, closes
+/// its endpoint and removes the run's files once the agents are gone.
+#[cfg(target_os = "linux")]
+pub const WORLD_PARENT_DEATH_SIGNAL: i32 = libc::SIGTERM;
+#[cfg(not(target_os = "linux"))]
+pub const WORLD_PARENT_DEATH_SIGNAL: i32 = 15;
+
+/// The signal an agent asks for when the coordinator dies: the kernel ends it at once.
+#[cfg(target_os = "linux")]
+pub const AGENT_PARENT_DEATH_SIGNAL: i32 = libc::SIGKILL;
+#[cfg(not(target_os = "linux"))]
+pub const AGENT_PARENT_DEATH_SIGNAL: i32 = 9;
+
+/// Asks the kernel for `signal` when the coordinator that started this process dies (Linux
+/// `PR_SET_PDEATHSIG`), if [`SUPERVISOR_ENV`] says a coordinator started it; then checks
+/// that the coordinator is still the parent (it may have died before the call, and the
+/// signal would never come). Call it first thing in `main`.
+///
+/// The child sets it itself, after exec, rather than the coordinator between fork and exec:
+/// a `pre_exec` hook makes the coordinator fork (copying its page tables, which grow with
+/// every agent's shared memory it maps: most of a 1,000-agent start-up's time), where
+/// without one it spawns with `posix_spawn` (`vfork`: nothing copied). The kernel ties the
+/// signal to the thread that spawned the process; the coordinator's driver thread
+/// outlives its children (`coordinator/src/swarm/orphans.rs`).
+pub fn die_with_supervisor(signal: i32) -> std::io::Result<()> {
+    let Some(pid) = std::env::var(SUPERVISOR_ENV)
+        .ok()
+        .and_then(|v| v.parse::<u32>().ok())
+    else {
+        return Ok(());
+    };
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: prctl with integer arguments; no memory is touched.
+        let r = unsafe {
+            libc::prctl(
+                libc::PR_SET_PDEATHSIG,
+                signal as libc::c_ulong,
+                0 as libc::c_ulong,
+                0 as libc::c_ulong,
+                0 as libc::c_ulong,
+            )
+        };
+        if r != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = signal;
+    if std::os::unix::process::parent_id() != pid {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::NotFound,
+            format!("the coordinator that started this process (pid {pid}) is gone"),
+        ));
+    }
+    Ok(())
+}

@@ -9,6 +9,7 @@ mod placement;
 mod protocol;
 mod reliability;
 mod rounds;
+mod scale;
 mod stages;
 mod swarm;
 mod zenoh;

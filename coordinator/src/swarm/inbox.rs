@@ -45,6 +45,10 @@ pub(super) struct WorldDied {
 pub(super) struct Heartbeats {
     interval: Duration,
     last_round: Instant,
+    /// When the coordinator last looked at the heartbeats: silence is counted only while
+    /// it keeps looking (a coordinator that was stopped, or waited for the core behind the
+    /// swarm, did not hear the answers that came meanwhile: it is not the agents' fault).
+    last_look: Instant,
     nonce: u64,
     /// Per module: when it was last heard and how many pings it left unanswered since;
     /// `None` while it is not watched (not registered yet, or gone).
@@ -57,6 +61,7 @@ impl Heartbeats {
         Heartbeats {
             interval: (agent_timeout / 2).clamp(Duration::from_millis(100), Duration::from_secs(5)),
             last_round: Instant::now(),
+            last_look: Instant::now(),
             nonce: 0,
             watch: vec![None; agents],
         }
@@ -175,6 +180,17 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
     /// read), reports (and kills) an agent that stopped answering them.
     fn heartbeat(&mut self, drained: bool) -> Option<Up> {
         let now = Instant::now();
+        let gap = now.duration_since(self.hb.last_look);
+        self.hb.last_look = now;
+        if gap > self.hb.interval {
+            // The coordinator itself was away longer than a heartbeat's interval: every
+            // agent's silence starts again from now.
+            tracing::debug!(?gap, "heartbeats not looked at for a while; silence reset");
+            for (heard, unanswered) in self.hb.watch.iter_mut().flatten() {
+                *heard = now;
+                *unanswered = 0;
+            }
+        }
         if now.duration_since(self.hb.last_round) >= self.hb.interval {
             self.hb.last_round = now;
             self.hb.nonce += 1;

@@ -26,6 +26,7 @@ mod driver;
 mod episode;
 mod failures;
 mod inbox;
+pub mod limits;
 pub mod network;
 pub mod nodes;
 pub mod orphans;
@@ -88,6 +89,28 @@ pub struct SwarmOptions {
     /// How the world-server plays synchronous rounds (the curve is the same either way).
     pub rounds: world::server::RoundProtocol,
 }
+
+impl SwarmOptions {
+    /// The options of a run of `agents` agents: the agent timeout (`--agent-timeout-ms`:
+    /// heartbeats, the world's turns) and the step timeout hold for up to
+    /// [`TIMEOUT_AGENTS`] agents, and grow in proportion beyond (twice at 200, ten times
+    /// at 1,000). On one core a round of heartbeats, an episode's control messages and a
+    /// start-up all take time in proportion to N, and an agent that is alive but waits for
+    /// the core behind a thousand others is not hung (issue 23: 32 of 300 healthy agents
+    /// were killed for silence beside a `cargo build`).
+    pub fn for_agents(&self, agents: u32) -> SwarmOptions {
+        let k = agents.div_ceil(TIMEOUT_AGENTS).max(1);
+        SwarmOptions {
+            agent_timeout: self.agent_timeout * k,
+            step_timeout: self.step_timeout * k,
+            ..self.clone()
+        }
+    }
+}
+
+/// Up to this many agents the timeouts are as given; beyond, they grow with N
+/// ([`SwarmOptions::for_agents`]).
+pub const TIMEOUT_AGENTS: u32 = 100;
 
 impl Default for SwarmOptions {
     fn default() -> Self {

@@ -144,7 +144,10 @@ pub fn run_swarm_zenoh(
     .concat();
     let world = vec![
         "--turn-timeout-ms".into(),
-        opts.agent_timeout.as_millis().to_string(),
+        opts.for_agents(agents)
+            .agent_timeout
+            .as_millis()
+            .to_string(),
         "--rounds".into(),
         opts.rounds.to_string(),
     ];

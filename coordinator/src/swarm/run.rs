@@ -72,6 +72,8 @@ pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<S
     }
     let placed = super::placement::resolve(opts.placement.as_ref(), cfg.execution)?;
     let prep = Prepared::new(cfg, dir, opts)?;
+    let opts = &opts.for_agents(prep.agents);
+    super::limits::check(prep.agents)?;
     let config_path = std::path::absolute(dir.path("run.toml")).context("resolving run.toml")?;
     let run_id = opts
         .run_id
@@ -146,6 +148,7 @@ pub fn run_swarm_on<T: Transport, N: Nodes>(
     nodes: N,
 ) -> Result<Summary> {
     let prep = Prepared::new(cfg, dir, opts)?;
+    let opts = &opts.for_agents(prep.agents);
     drive(&prep, cfg, dir, opts, t, nodes)
 }
 

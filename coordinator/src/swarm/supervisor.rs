@@ -101,24 +101,27 @@ impl Supervisor {
             .kill_on_drop(true);
         let parent = std::process::id();
         // The child knows it is supervised (it then watches nothing but its parent id:
-        // shared::guard) when its parent is the pid this names.
+        // shared::guard) when its parent is the pid this names; it asks the kernel for its
+        // parent-death signal itself (`shared::guard::die_with_supervisor`, see
+        // super::orphans).
         cmd.env(shared::guard::SUPERVISOR_ENV, parent.to_string());
-        let death_signal = match who {
-            Peer::Agent(_) => super::orphans::AGENT_PARENT_DEATH_SIGNAL,
-            _ => super::orphans::PARENT_DEATH_SIGNAL,
-        };
-        // Built before the fork: applying it allocates nothing.
-        let affinity = cores.map(CpuSet::affinity);
-        // SAFETY: the closure makes async-signal-safe system calls only.
-        unsafe {
-            cmd.pre_exec(move || {
-                super::orphans::die_with_parent(parent, death_signal)?;
-                match &affinity {
+        // The cores: inherited when the coordinator runs on them already (it pins itself
+        // to a placement that restricts); only otherwise a hook between fork and exec sets
+        // them, and the spawn is a fork (see shared::guard::die_with_supervisor: without a
+        // hook the standard library spawns with posix_spawn, copying nothing).
+        let inherited = cores.is_none_or(|c| CpuSet::of_this_thread().is_ok_and(|mine| &mine == c));
+        if !inherited {
+            // Built before the fork: applying it allocates nothing.
+            let affinity = cores.map(CpuSet::affinity);
+            // SAFETY: the closure makes async-signal-safe system calls only.
+            unsafe {
+                cmd.pre_exec(move || match &affinity {
                     Some(a) => a.apply(0),
                     None => Ok(()),
-                }
-            });
+                });
+            }
         }
+        no_inheritance();
         let mut child = cmd
             .spawn()
             .with_context(|| format!("starting {} ({})", who, program.display()))?;
@@ -223,6 +226,49 @@ impl Supervisor {
             }
         });
         self.rt.shutdown_timeout(Duration::from_secs(2));
+    }
+}
+
+/// Marks every descriptor of this process above stderr close-on-exec, so that a child
+/// inherits none. iceoryx2 opens its files without `O_CLOEXEC`: before this, every agent
+/// inherited the coordinator's descriptors of every service and port of the run (675 at
+/// 100 agents, about 3 per agent of the run), which grew each spawn, and each agent's
+/// share of the machine's files, with N. The child's own stdin, stdout and stderr are
+/// duplicated onto 0-2 by the spawn, which clears the flag on them.
+fn no_inheritance() {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: close_range with CLOSE_RANGE_CLOEXEC only sets a flag on descriptors;
+        // it closes nothing and touches no memory.
+        let r = unsafe {
+            libc::syscall(
+                libc::SYS_close_range,
+                3u32,
+                u32::MAX,
+                libc::CLOSE_RANGE_CLOEXEC as u32,
+            )
+        };
+        if r == 0 {
+            return;
+        }
+    }
+    // Older kernels: one look at every open descriptor.
+    let Ok(dir) = std::fs::read_dir("/proc/self/fd") else {
+        return;
+    };
+    let fds: Vec<i32> = dir
+        .flatten()
+        .filter_map(|e| e.file_name().to_str().and_then(|s| s.parse().ok()))
+        .filter(|&fd| fd > 2)
+        .collect();
+    for fd in fds {
+        // SAFETY: F_GETFD/F_SETFD on a descriptor number; an invalid one fails harmlessly.
+        unsafe {
+            let flags = libc::fcntl(fd, libc::F_GETFD);
+            if flags >= 0 {
+                libc::fcntl(fd, libc::F_SETFD, flags | libc::FD_CLOEXEC);
+            }
+        }
     }
 }
 

@@ -39,7 +39,8 @@
 //! the creator's values win; since all values are identical, whoever creates
 //! first makes no difference.) With `s` = number of senders to the inbox
 //! (`agents + 1` for world and coordinator, `2` for an agent):
-//! hot buffer `s + 16`, ctrl buffer `2s + 16`, history 0, publishers `s + 2`,
+//! hot buffer `s + 16` (at most 32), ctrl buffer `2s + 16` (at most 64), both per
+//! connection (one sender's queue), history 0, publishers `s + 2`,
 //! subscribers 2 (owner + one spare for a restarted owner), nodes `s + 4`,
 //! notifiers `s + 2`, listeners 2.
 //!
@@ -164,15 +165,26 @@ pub const STATE_BUFFER_SIZE: usize = 4;
 /// Maximum number of simultaneous state watchers per run.
 pub const STATE_MAX_WATCHERS: usize = 16;
 
-/// Hot-frame buffer of an inbox with `senders` senders: one outstanding frame
-/// per sender plus slack for control-driven bursts.
+/// Most hot frames one sender may have queued at a receiver (see [`hot_buffer_size`]).
+pub const HOT_BUFFER_MAX: usize = 32;
+/// Most control messages one sender may have queued at a receiver.
+pub const CTRL_BUFFER_MAX: usize = 64;
+
+/// Hot-frame buffer of an inbox with `senders` senders, *per sender*: iceoryx2 gives every
+/// publisher-subscriber connection its own queue of this size. `senders + 16`, at most
+/// [`HOT_BUFFER_MAX`]: no protocol has one sender more than a few frames ahead of its
+/// receiver, and a queue that grew with N made the world's and the coordinator's inboxes
+/// hold N queues of N slots each (and each sender's data segment N samples): every
+/// agent's connection cost the receiver O(N) to set up, the start-up of N agents O(N²)
+/// (issue 23, docs/results/scale-diagnosis.txt).
 pub fn hot_buffer_size(senders: usize) -> usize {
-    senders + 16
+    (senders + 16).min(HOT_BUFFER_MAX)
 }
 
-/// Control buffer of an inbox with `senders` senders.
+/// Control buffer of an inbox with `senders` senders, per sender: `2 senders + 16`, at most
+/// [`CTRL_BUFFER_MAX`] (see [`hot_buffer_size`]).
 pub fn ctrl_buffer_size(senders: usize) -> usize {
-    2 * senders + 16
+    (2 * senders + 16).min(CTRL_BUFFER_MAX)
 }
 
 /// Options of the iceoryx2 backend. Must not influence service settings, so

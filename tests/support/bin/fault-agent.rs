@@ -27,6 +27,10 @@ struct Cli {
 fn main() -> std::process::ExitCode {
     shared::init_logging();
     let cli = Cli::parse();
+    if let Err(e) = shared::guard::die_with_supervisor(shared::guard::AGENT_PARENT_DEATH_SIGNAL) {
+        eprintln!("fault-agent {}: error: {e}", cli.args.module);
+        return std::process::ExitCode::FAILURE;
+    }
     let parent = shared::guard::ParentWatch::this_process();
     let result = run(&cli);
     // The endpoint is closed: without a coordinator, the run's last process removes its

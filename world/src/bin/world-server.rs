@@ -119,6 +119,8 @@ fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Serve(args) => {
+            shared::guard::die_with_supervisor(shared::guard::WORLD_PARENT_DEATH_SIGNAL)
+                .context("asking for the parent-death signal")?;
             let parent = shared::guard::ParentWatch::this_process();
             let result = serve(&args);
             // The endpoint is closed: without a coordinator (it was killed: this process

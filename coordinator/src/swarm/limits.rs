@@ -1,0 +1,126 @@
+//! What the machine allows a swarm of N processes on one host, checked (and raised where
+//! the coordinator may) before any process starts, so that a size beyond it is refused at
+//! once with a sentence naming the limit and the option, not found out by a process that
+//! fails half-way through a thousand agents' start-up.
+//!
+//! The biggest user of each resource is the world-server (the coordinator a little
+//! less): it holds, per agent, the agent's three inbox services, its ports and their
+//! connections, and iceoryx2 keeps a descriptor open for every shared-memory segment it
+//! maps: 26 descriptors and 16 mappings per agent at 300 agents
+//! (docs/results/scale-diagnosis.txt). The children inherit the coordinator's descriptor
+//! limit.
+
+use anyhow::{bail, Result};
+
+/// Open files the world-server needs per agent (measured: 7,863 at 300 agents, 26.2 per
+/// agent: per agent 6 service files, 6 port tags, 6 data segments, 4 connections, 3
+/// dynamic configs and an event, each held open by iceoryx2).
+pub const FILES_PER_AGENT: u64 = 27;
+/// Memory mappings the world-server needs per agent (measured: 4,862 at 300 agents).
+pub const MAPS_PER_AGENT: u64 = 20;
+/// Files and mappings besides the agents' (binaries, libraries, logs, the runtime).
+const BASE: u64 = 1024;
+
+/// Checks that a swarm of `agents` agent processes fits this machine's limits, raising
+/// the descriptor limit (RLIMIT_NOFILE) of this process, which its children inherit, when
+/// it may; an error names the limit and what to do.
+pub fn check(agents: u32) -> Result<()> {
+    let n = u64::from(agents);
+    let files = BASE + FILES_PER_AGENT * n;
+    raise_open_files(files, agents)?;
+    #[cfg(target_os = "linux")]
+    if let Some(max) = read_u64("/proc/sys/vm/max_map_count") {
+        let maps = BASE + MAPS_PER_AGENT * n;
+        if maps > max {
+            bail!(
+                "{agents} agents need about {maps} memory mappings in the world-server ({MAPS_PER_AGENT} per agent), but this machine allows {max} (vm.max_map_count): raise it (sysctl -w vm.max_map_count={maps}) or run fewer --modules"
+            );
+        }
+    }
+    // SAFETY: getrlimit fills the struct we pass.
+    let mut procs = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    if unsafe { libc::getrlimit(libc::RLIMIT_NPROC, &mut procs) } == 0
+        && procs.rlim_cur != libc::RLIM_INFINITY
+        && (procs.rlim_cur as u64) < n + 64
+    {
+        bail!(
+            "{agents} agents need {} processes, but this user may run {} (ulimit -u, RLIMIT_NPROC): raise it or run fewer --modules",
+            n + 2,
+            procs.rlim_cur
+        );
+    }
+    Ok(())
+}
+
+fn raise_open_files(files: u64, agents: u32) -> Result<()> {
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit fills the struct we pass.
+    if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) } != 0 {
+        return Ok(());
+    }
+    let cur = lim.rlim_cur as u64;
+    if lim.rlim_cur == libc::RLIM_INFINITY || cur >= files {
+        return Ok(());
+    }
+    let want = libc::rlimit {
+        rlim_cur: files as libc::rlim_t,
+        rlim_max: lim.rlim_max.max(files as libc::rlim_t),
+    };
+    // SAFETY: setrlimit reads the struct we pass. Raising the hard limit needs
+    // CAP_SYS_RESOURCE; without it we try the soft limit alone.
+    if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &want) } == 0 {
+        tracing::info!(
+            from = cur,
+            to = files,
+            "raised the open-file limit for the swarm"
+        );
+        return Ok(());
+    }
+    let hard = lim.rlim_max as u64;
+    if lim.rlim_max == libc::RLIM_INFINITY || hard >= files {
+        let soft = libc::rlimit {
+            rlim_cur: files as libc::rlim_t,
+            rlim_max: lim.rlim_max,
+        };
+        // SAFETY: as above; a soft limit up to the hard one needs no privilege.
+        if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &soft) } == 0 {
+            return Ok(());
+        }
+    }
+    bail!(
+        "{agents} agents need about {files} open files in the world-server ({FILES_PER_AGENT} per agent), but this machine allows {hard} (ulimit -n, RLIMIT_NOFILE; raising it needs root): raise it (ulimit -Hn {files}) or run fewer --modules"
+    )
+}
+
+#[cfg(target_os = "linux")]
+fn read_u64(path: &str) -> Option<u64> {
+    std::fs::read_to_string(path).ok()?.trim().parse().ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_small_swarm_fits() {
+        check(6).expect("6 agents fit any machine the tests run on");
+    }
+
+    #[test]
+    fn an_impossible_swarm_is_refused_with_the_limit_named() {
+        // More mappings than any vm.max_map_count allows by default (65530), and more
+        // files than nr_open's default (1,048,576).
+        let err = check(4_000_000).expect_err("refused").to_string();
+        assert!(
+            err.contains("RLIMIT_NOFILE") || err.contains("vm.max_map_count"),
+            "{err}"
+        );
+        assert!(err.contains("--modules"), "{err}");
+    }
+}
