@@ -10,6 +10,9 @@ use std::process::Stdio;
 use std::sync::mpsc;
 use std::time::Duration;
 
+/// How long [`Supervisor::finish`] lets an agent close its endpoint before it kills it.
+pub const AGENT_GRACE: Duration = Duration::from_secs(1);
+
 /// Something the driver must hear about.
 #[derive(Debug)]
 pub enum Event {
@@ -194,26 +197,56 @@ impl Supervisor {
         }
     }
 
-    /// Waits up to `grace` for every child to exit on its own, then kills the rest, all at
-    /// once, and waits (2 s at most) for the kernel to end them.
+    /// Waits up to `grace` for every child to exit on its own (an agent: at most
+    /// [`AGENT_GRACE`]), then kills the rest, all at once, and waits (2 s at most) for the
+    /// kernel to end them.
+    ///
+    /// An agent told to shut down has nothing left to do (its policy was saved before, the
+    /// run's files are the coordinator's to remove), and a thousand agents closing their
+    /// endpoints one after the other on one core took seconds (6.4 s from SIGTERM to the
+    /// last process at 700 agents): those not gone within [`AGENT_GRACE`] are killed,
+    /// which the kernel does for all of them at once.
     pub fn finish(mut self, grace: Duration) {
         let done = std::mem::take(&mut self.done);
         let pids = self.pids.clone();
         self.rt.block_on(async move {
-            let deadline = tokio::time::Instant::now() + grace;
+            let start = tokio::time::Instant::now();
             let mut late = Vec::new();
-            for (who, mut rx) in done {
-                if tokio::time::timeout_at(deadline, &mut rx).await.is_err() {
+            // Agents first (their short grace), then the others (the world-server).
+            let (agents, others): (Vec<_>, Vec<_>) = done
+                .into_iter()
+                .partition(|(w, _)| matches!(w, Peer::Agent(_)));
+            for (who, mut rx) in agents {
+                if tokio::time::timeout_at(start + grace.min(AGENT_GRACE), &mut rx)
+                    .await
+                    .is_err()
+                {
                     late.push((who, rx));
                 }
             }
             if !late.is_empty() {
-                let names: Vec<String> = late.iter().map(|(w, _)| w.to_string()).collect();
-                tracing::warn!(
-                    count = late.len(),
-                    who = names.join(" "),
-                    "did not exit in time; killing them"
-                );
+                tracing::debug!(count = late.len(), "agents still closing; killing them");
+                for (who, _) in &late {
+                    if let Some(&pid) = pids.get(who) {
+                        signal_pid(pid, 9);
+                    }
+                }
+            }
+            for (who, mut rx) in others {
+                if tokio::time::timeout_at(start + grace, &mut rx)
+                    .await
+                    .is_err()
+                {
+                    late.push((who, rx));
+                }
+            }
+            let names: Vec<String> = late
+                .iter()
+                .filter(|(w, _)| !matches!(w, Peer::Agent(_)))
+                .map(|(w, _)| w.to_string())
+                .collect();
+            if !names.is_empty() {
+                tracing::warn!(who = names.join(" "), "did not exit in time; killing it");
             }
             for (who, _) in &late {
                 if let Some(&pid) = pids.get(who) {
