@@ -44,7 +44,7 @@ pub fn check(agents: u32) -> Result<()> {
     };
     if unsafe { libc::getrlimit(libc::RLIMIT_NPROC, &mut procs) } == 0
         && procs.rlim_cur != libc::RLIM_INFINITY
-        && (procs.rlim_cur as u64) < n + 64
+        && procs.rlim_cur < n + 64
     {
         bail!(
             "{agents} agents need {} processes, but this user may run {} (ulimit -u, RLIMIT_NPROC): raise it or run fewer --modules",
@@ -64,7 +64,7 @@ fn raise_open_files(files: u64, agents: u32) -> Result<()> {
     if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) } != 0 {
         return Ok(());
     }
-    let cur = lim.rlim_cur as u64;
+    let cur: u64 = lim.rlim_cur;
     if lim.rlim_cur == libc::RLIM_INFINITY || cur >= files {
         return Ok(());
     }
@@ -82,7 +82,7 @@ fn raise_open_files(files: u64, agents: u32) -> Result<()> {
         );
         return Ok(());
     }
-    let hard = lim.rlim_max as u64;
+    let hard: u64 = lim.rlim_max;
     if lim.rlim_max == libc::RLIM_INFINITY || hard >= files {
         let soft = libc::rlimit {
             rlim_cur: files as libc::rlim_t,

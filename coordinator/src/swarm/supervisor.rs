@@ -278,7 +278,7 @@ fn no_inheritance() {
                 libc::SYS_close_range,
                 3u32,
                 u32::MAX,
-                libc::CLOSE_RANGE_CLOEXEC as u32,
+                libc::CLOSE_RANGE_CLOEXEC,
             )
         };
         if r == 0 {
