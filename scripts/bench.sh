@@ -197,7 +197,8 @@ bench_rounds() {
 }
 
 # A thousand agent processes (issue 23): the same synchronous swarm (pooled GAPS, T = 50,
-# --seed 1, default placement) at 6, 70, 300 and 1,000 agents: start-up (every agent's
+# --seed 1, default placement) at 6, 70, 300, 700 and 1,000 agents (a machine whose
+# RLIMIT_NOFILE is below about 28,000 refuses 1,000 at once, coordinator/src/swarm/limits.rs): start-up (every agent's
 # endpoint open; the first episode's row written), episodes/s and the cost per agent per
 # episode from timings.csv, the CPU of all agents while idle (the coordinator stopped
 # with SIGSTOP for 5 s after the first episode), RSS and PSS per agent (smaps_rollup, the
@@ -206,31 +207,43 @@ bench_rounds() {
 scale_ticks() { awk '{print $14+$15}' /proc/"$1"/stat 2>/dev/null || echo 0; }
 bench_scale() {
     local n e d c t0 l up first pids before after per rss pss k p
-    declare -A EP=([6]=200 [70]=30 [300]=10 [1000]=10)
-    [ "$QUICK" = 1 ] && EP=([6]=50 [70]=10 [300]=4 [1000]=4)
+    declare -A EP=([6]=200 [70]=30 [300]=10 [700]=10 [1000]=10)
+    [ "$QUICK" = 1 ] && EP=([6]=50 [70]=10 [300]=4 [700]=4 [1000]=4)
     echo
     echo "== scale: the synchronous swarm from 6 to 1,000 agents (pooled GAPS, T = 50, --seed 1, default placement)"
     printf '%6s %8s %9s %9s %10s %13s %11s %9s %9s %7s %6s\n' agents episodes "up (s)" "1st ep (s)" episodes/s "ms/agent/ep" "idle CPU %" "RSS kB" "PSS kB" curve load
-    for n in 6 70 300 1000; do
+    for n in 6 70 300 700 1000; do
         e=${EP[$n]}
         d=$OUT/scale$n
         rm -rf "$d" "$d-engine"
         l=$(load)
         "$B/coordinator" train --modules "$n" --episodes "$e" --seed 1 --out "$d-engine" >"$d-engine.log" 2>&1
+        # The timed run (nothing paused), then the idle run (the coordinator stopped).
+        if ! "$B/coordinator" swarm --modules "$n" --episodes "$e" --seed 1 --out "$d" >"$d.log" 2>&1; then
+            echo "  $n agents: $(grep -v '^\s*$' "$d.log" | tail -1)"
+            continue
+        fi
+        per=$(awk -F, '$1=="per_episode"{print $2}' "$d/timings.csv" 2>/dev/null)
+        rm -rf "$d-idle"
         t0=$(date +%s%N)
-        "$B/coordinator" swarm --modules "$n" --episodes "$e" --seed 1 --out "$d" >"$d.log" 2>&1 &
+        "$B/coordinator" swarm --modules "$n" --episodes 100000 --seed 1 --out "$d-idle" >"$d-idle.log" 2>&1 &
         c=$!
         up=- first=-
         while kill -0 "$c" 2>/dev/null; do
             if [ "$up" = - ] && [ "$(pgrep -P "$c" -x agent | wc -l)" -ge "$n" ]; then
                 up=$(awk -v t="$(( $(date +%s%N) - t0 ))" 'BEGIN{printf "%.1f", t/1e9}')
             fi
-            if [ -f "$d/curve.csv" ] && [ "$(wc -l <"$d/curve.csv")" -ge 2 ]; then
+            if [ -f "$d-idle/curve.csv" ] && [ "$(wc -l <"$d-idle/curve.csv")" -ge 2 ]; then
                 first=$(awk -v t="$(( $(date +%s%N) - t0 ))" 'BEGIN{printf "%.1f", t/1e9}')
                 break
             fi
             sleep 0.1
         done
+        if [ "$first" = - ]; then
+            wait "$c"
+            echo "  $n agents: no episode: $(grep -v '^\s*$' "$d-idle.log" | tail -1)"
+            continue
+        fi
         pids=$(pgrep -P "$c" -x agent)
         kill -STOP "$c"
         sleep 1
@@ -244,8 +257,8 @@ bench_scale() {
             k=$((k + 1))
         done
         kill -CONT "$c"
-        wait "$c" || echo "  !! the $n-agent swarm failed: $(tail -1 "$d.log")"
-        per=$(awk -F, '$1=="per_episode"{print $2}' "$d/timings.csv" 2>/dev/null)
+        kill -TERM "$c"
+        wait "$c" 2>/dev/null || true
         local same=differs
         cmp -s "$d/curve.csv" "$d-engine/curve.csv" && same="= engine"
         awk -v n="$n" -v e="$e" -v up="$up" -v f="$first" -v per="${per:-0}" -v ticks=$((after - before)) \
