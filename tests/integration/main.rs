@@ -10,6 +10,7 @@ mod placement;
 mod protocol;
 mod reliability;
 mod rounds;
+mod scale;
 mod stages;
 mod swarm;
 #[cfg(feature = "zenoh")]

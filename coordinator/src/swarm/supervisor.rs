@@ -10,6 +10,9 @@ use std::process::Stdio;
 use std::sync::mpsc;
 use std::time::Duration;
 
+/// How long [`Supervisor::finish`] lets an agent close its endpoint before it kills it.
+pub const AGENT_GRACE: Duration = Duration::from_secs(1);
+
 /// Something the driver must hear about.
 #[derive(Debug)]
 pub enum Event {
@@ -100,18 +103,28 @@ impl Supervisor {
             .process_group(0)
             .kill_on_drop(true);
         let parent = std::process::id();
-        // Built before the fork: applying it allocates nothing.
-        let affinity = cores.map(CpuSet::affinity);
-        // SAFETY: the closure makes async-signal-safe system calls only.
-        unsafe {
-            cmd.pre_exec(move || {
-                super::orphans::die_with_parent(parent)?;
-                match &affinity {
+        // The child knows it is supervised (it then watches nothing but its parent id:
+        // shared::guard) when its parent is the pid this names; it asks the kernel for its
+        // parent-death signal itself (`shared::guard::die_with_supervisor`, see
+        // super::orphans).
+        cmd.env(shared::guard::SUPERVISOR_ENV, parent.to_string());
+        // The cores: inherited when the coordinator runs on them already (it pins itself
+        // to a placement that restricts); only otherwise a hook between fork and exec sets
+        // them, and the spawn is a fork (see shared::guard::die_with_supervisor: without a
+        // hook the standard library spawns with posix_spawn, copying nothing).
+        let inherited = cores.is_none_or(|c| CpuSet::of_this_thread().is_ok_and(|mine| &mine == c));
+        if !inherited {
+            // Built before the fork: applying it allocates nothing.
+            let affinity = cores.map(CpuSet::affinity);
+            // SAFETY: the closure makes async-signal-safe system calls only.
+            unsafe {
+                cmd.pre_exec(move || match &affinity {
                     Some(a) => a.apply(0),
                     None => Ok(()),
-                }
-            });
+                });
+            }
         }
+        no_inheritance();
         let mut child = cmd
             .spawn()
             .with_context(|| format!("starting {} ({})", who, program.display()))?;
@@ -184,23 +197,111 @@ impl Supervisor {
         }
     }
 
-    /// Waits up to `grace` for every child to exit on its own, then kills the rest.
+    /// Waits up to `grace` for every child to exit on its own (an agent: at most
+    /// [`AGENT_GRACE`]), then kills the rest, all at once, and waits (2 s at most) for the
+    /// kernel to end them.
+    ///
+    /// An agent told to shut down has nothing left to do (its policy was saved before, the
+    /// run's files are the coordinator's to remove), and a thousand agents closing their
+    /// endpoints one after the other on one core took seconds (6.4 s from SIGTERM to the
+    /// last process at 700 agents): those not gone within [`AGENT_GRACE`] are killed,
+    /// which the kernel does for all of them at once.
     pub fn finish(mut self, grace: Duration) {
         let done = std::mem::take(&mut self.done);
         let pids = self.pids.clone();
         self.rt.block_on(async move {
-            let deadline = tokio::time::Instant::now() + grace;
-            for (who, mut rx) in done {
-                if tokio::time::timeout_at(deadline, &mut rx).await.is_err() {
-                    tracing::warn!(%who, "did not exit in time; killing it");
-                    if let Some(&pid) = pids.get(&who) {
+            let start = tokio::time::Instant::now();
+            let mut late = Vec::new();
+            // Agents first (their short grace), then the others (the world-server).
+            let (agents, others): (Vec<_>, Vec<_>) = done
+                .into_iter()
+                .partition(|(w, _)| matches!(w, Peer::Agent(_)));
+            for (who, mut rx) in agents {
+                if tokio::time::timeout_at(start + grace.min(AGENT_GRACE), &mut rx)
+                    .await
+                    .is_err()
+                {
+                    late.push((who, rx));
+                }
+            }
+            if !late.is_empty() {
+                tracing::debug!(count = late.len(), "agents still closing; killing them");
+                for (who, _) in &late {
+                    if let Some(&pid) = pids.get(who) {
                         signal_pid(pid, 9);
                     }
-                    let _ = tokio::time::timeout(Duration::from_secs(2), &mut rx).await;
                 }
+            }
+            for (who, mut rx) in others {
+                if tokio::time::timeout_at(start + grace, &mut rx)
+                    .await
+                    .is_err()
+                {
+                    late.push((who, rx));
+                }
+            }
+            let names: Vec<String> = late
+                .iter()
+                .filter(|(w, _)| !matches!(w, Peer::Agent(_)))
+                .map(|(w, _)| w.to_string())
+                .collect();
+            if !names.is_empty() {
+                tracing::warn!(who = names.join(" "), "did not exit in time; killing it");
+            }
+            for (who, _) in &late {
+                if let Some(&pid) = pids.get(who) {
+                    signal_pid(pid, 9);
+                }
+            }
+            let deadline = tokio::time::Instant::now() + Duration::from_secs(2);
+            for (_, mut rx) in late {
+                let _ = tokio::time::timeout_at(deadline, &mut rx).await;
             }
         });
         self.rt.shutdown_timeout(Duration::from_secs(2));
+    }
+}
+
+/// Marks every descriptor of this process above stderr close-on-exec, so that a child
+/// inherits none. iceoryx2 opens its files without `O_CLOEXEC`: before this, every agent
+/// inherited the coordinator's descriptors of every service and port of the run (675 at
+/// 100 agents, about 3 per agent of the run), which grew each spawn, and each agent's
+/// share of the machine's files, with N. The child's own stdin, stdout and stderr are
+/// duplicated onto 0-2 by the spawn, which clears the flag on them.
+fn no_inheritance() {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: close_range with CLOSE_RANGE_CLOEXEC only sets a flag on descriptors;
+        // it closes nothing and touches no memory.
+        let r = unsafe {
+            libc::syscall(
+                libc::SYS_close_range,
+                3u32,
+                u32::MAX,
+                libc::CLOSE_RANGE_CLOEXEC,
+            )
+        };
+        if r == 0 {
+            return;
+        }
+    }
+    // Older kernels: one look at every open descriptor.
+    let Ok(dir) = std::fs::read_dir("/proc/self/fd") else {
+        return;
+    };
+    let fds: Vec<i32> = dir
+        .flatten()
+        .filter_map(|e| e.file_name().to_str().and_then(|s| s.parse().ok()))
+        .filter(|&fd| fd > 2)
+        .collect();
+    for fd in fds {
+        // SAFETY: F_GETFD/F_SETFD on a descriptor number; an invalid one fails harmlessly.
+        unsafe {
+            let flags = libc::fcntl(fd, libc::F_GETFD);
+            if flags >= 0 {
+                libc::fcntl(fd, libc::F_SETFD, flags | libc::FD_CLOEXEC);
+            }
+        }
     }
 }
 
