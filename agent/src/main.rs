@@ -9,6 +9,7 @@ use agent::node::Agent;
 use anyhow::{Context, Result};
 use clap::Parser;
 use shared::transport::{IpcTransport, Peer, Transport, TransportArgs, TransportKind};
+use std::time::Duration;
 
 #[derive(Parser, Debug, Clone)]
 #[command(
