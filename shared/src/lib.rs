@@ -1,9 +1,9 @@
 //! Types every process of the system shares: actions, observations, configuration,
 //! the policy file format, seeded random streams, the wire messages and the transport.
 //!
-//! The model these types implement is `../shared/reference/model.md` (lattice rules,
-//! observations, execution, reward, learning); `docs/MODEL.md` in this repository records
-//! every choice we made where the model left one open.
+//! The model these types implement is written out in `docs/MODEL.md` (lattice rules,
+//! observations, execution, reward, learning), with every choice we made where the seeds
+//! left one open.
 
 pub mod action;
 pub mod config;
