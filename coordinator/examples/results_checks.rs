@@ -93,44 +93,7 @@ fn level_obs(r: &Row, from_target: bool) -> Result<Obs> {
 pub fn median_ci(obs: &[Obs]) -> (Option<f64>, Option<f64>, Option<f64>) {
     let km = kaplan_meier(obs);
     let z = Normal::new(0.0, 1.0).map_or(1.959_964, |n| n.inverse_cdf(0.975));
-    // Greenwood's sum at each event time of the estimate, in the estimator's own order.
-    let mut v = obs.to_vec();
-    v.sort_by(|a, b| a.0.total_cmp(&b.0).then(b.1.cmp(&a.1)));
-    let mut at_risk = v.len() as f64;
-    let mut green = 0.0;
-    let (mut lo, mut hi) = (None, None);
-    let mut i = 0;
-    let mut s = 1.0;
-    while i < v.len() {
-        let t = v[i].0;
-        let (mut d, mut n) = (0.0, 0.0);
-        while i < v.len() && v[i].0 == t {
-            n += 1.0;
-            if v[i].1 {
-                d += 1.0;
-            }
-            i += 1;
-        }
-        if d > 0.0 {
-            s *= 1.0 - d / at_risk;
-            let (s_lo, s_hi) = if s <= 0.0 {
-                (0.0, 0.0)
-            } else if s >= 1.0 {
-                (1.0, 1.0)
-            } else {
-                green += d / (at_risk * (at_risk - d));
-                let se = green.sqrt() / s.ln().abs();
-                (s.powf((z * se).exp()), s.powf((-z * se).exp()))
-            };
-            if lo.is_none() && s_lo <= 0.5 + 1e-12 {
-                lo = Some(t);
-            }
-            if hi.is_none() && s_hi <= 0.5 + 1e-12 {
-                hi = Some(t);
-            }
-        }
-        at_risk -= n;
-    }
+    let (lo, hi) = km.median_interval(z);
     (km.median(), lo, hi)
 }
 

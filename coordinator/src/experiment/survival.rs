@@ -9,11 +9,14 @@ use statrs::distribution::{ChiSquared, ContinuousCDF};
 /// the event had not happened by then).
 pub type Obs = (f64, bool);
 
-/// A Kaplan-Meier estimate: `S(t)` just after each distinct event time.
+/// A Kaplan-Meier estimate: `S(t)` just after each distinct event time, and Greenwood's
+/// sum `sum d / (n (n - d))` up to it (the variance of `ln S(t)`; it stops growing once
+/// `S(t)` reaches 0, where the term is infinite and the band is 0 anyway).
 #[derive(Clone, Debug, PartialEq)]
 pub struct KaplanMeier {
     pub times: Vec<f64>,
     pub survival: Vec<f64>,
+    pub greenwood: Vec<f64>,
 }
 
 /// The Kaplan-Meier estimator of `obs` (ties: events before censorings at the same time).
@@ -22,9 +25,11 @@ pub fn kaplan_meier(obs: &[Obs]) -> KaplanMeier {
     v.sort_by(|a, b| a.0.total_cmp(&b.0).then(b.1.cmp(&a.1)));
     let mut at_risk = v.len() as f64;
     let mut s = 1.0;
+    let mut green = 0.0;
     let mut km = KaplanMeier {
         times: Vec::new(),
         survival: Vec::new(),
+        greenwood: Vec::new(),
     };
     let mut i = 0;
     while i < v.len() {
@@ -39,8 +44,12 @@ pub fn kaplan_meier(obs: &[Obs]) -> KaplanMeier {
         }
         if d > 0.0 {
             s *= 1.0 - d / at_risk;
+            if s > 0.0 {
+                green += d / (at_risk * (at_risk - d));
+            }
             km.times.push(t);
             km.survival.push(s);
+            km.greenwood.push(green);
         }
         at_risk -= n;
     }
@@ -52,6 +61,31 @@ impl KaplanMeier {
     /// half the runs censored before the event).
     pub fn median(&self) -> Option<f64> {
         self.quantile(0.5)
+    }
+
+    /// Brookmeyer and Crowley's interval for the median at the normal quantile `z` (1.96
+    /// for 95 %): the first times at which the lower and the upper pointwise band of
+    /// `S(t)`, on the log-log scale with Greenwood's variance, reach 0.5 (`None`: not
+    /// reached, an open end).
+    pub fn median_interval(&self, z: f64) -> (Option<f64>, Option<f64>) {
+        let (mut lo, mut hi) = (None, None);
+        for ((&t, &s), &green) in self.times.iter().zip(&self.survival).zip(&self.greenwood) {
+            let (s_lo, s_hi) = if s <= 0.0 {
+                (0.0, 0.0)
+            } else if s >= 1.0 {
+                (1.0, 1.0)
+            } else {
+                let se = green.sqrt() / s.ln().abs();
+                (s.powf((z * se).exp()), s.powf((-z * se).exp()))
+            };
+            if lo.is_none() && s_lo <= 0.5 + 1e-12 {
+                lo = Some(t);
+            }
+            if hi.is_none() && s_hi <= 0.5 + 1e-12 {
+                hi = Some(t);
+            }
+        }
+        (lo, hi)
     }
 
     /// The first time at which `S(t) <= 1 - q`.
