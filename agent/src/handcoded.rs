@@ -45,6 +45,25 @@ pub fn policy(observation: ObservationModel) -> FixedPolicy {
     FixedPolicy::new(observation, Action::COUNT, choice)
 }
 
+/// The hand-coded policy as a run's learner: a fixed policy, it does not learn.
+pub struct Handcoded;
+
+impl crate::learners::LearnerKind for Handcoded {
+    fn label(&self) -> &'static str {
+        "hand-coded"
+    }
+
+    fn initial_policy(
+        &self,
+        cfg: &shared::config::RunConfig,
+    ) -> Result<crate::AnyPolicy, crate::init::InitError> {
+        if cfg.observation == ObservationModel::VonNeumann {
+            return Err(crate::init::InitError::HandcodedNeedsMoore);
+        }
+        Ok(crate::AnyPolicy::Fixed(policy(cfg.observation)))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

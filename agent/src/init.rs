@@ -1,8 +1,7 @@
 //! The policy a module starts from, as a run's configuration asks for it.
 
-use crate::policy::{LogLinearPolicy, TablePolicy};
 use crate::AnyPolicy;
-use shared::config::{Algorithm, RunConfig};
+use shared::config::RunConfig;
 
 #[derive(Debug, thiserror::Error)]
 pub enum InitError {
@@ -22,45 +21,16 @@ pub enum InitError {
     },
     #[error("field `observation`: the hand-coded policy needs Moore observations")]
     HandcodedNeedsMoore,
+    #[error("field `{field}`: the reference gait is a table of the 256 Moore-2 observations and the nine standard actions")]
+    ReferenceNeedsMoore2 { field: &'static str },
+    #[error("field `robot`: the reference gait needs the robot's size (a rectangle's `modules` or a lattice)")]
+    ReferenceNeedsSize,
 }
 
-/// The policy every module starts from under `cfg` (theta = 0, or the hand-coded table).
+/// The policy every module starts from under `cfg` (theta = 0, or a fixed policy's
+/// table): its learner's ([`crate::learners`]).
 pub fn initial_policy(cfg: &RunConfig) -> Result<AnyPolicy, InitError> {
-    let obs = cfg.observation;
-    Ok(match cfg.algorithm {
-        Algorithm::Gaps | Algorithm::Igaps => {
-            AnyPolicy::Table(TablePolicy::zeros(obs, cfg.actions.count()))
-        }
-        Algorithm::Llgaps => {
-            let name = cfg
-                .features
-                .clone()
-                .unwrap_or_else(|| crate::features::default_for(obs, cfg.actions).to_string());
-            let fs =
-                crate::features::by_name(&name).ok_or(InitError::UnknownFeatures(name.clone()))?;
-            if fs.observation != obs {
-                return Err(InitError::FeatureMismatch {
-                    set: name,
-                    set_obs: fs.observation.name(),
-                    run_obs: obs.name(),
-                });
-            }
-            if fs.actions != cfg.actions.count() {
-                return Err(InitError::ActionMismatch {
-                    set: name,
-                    set_actions: fs.actions,
-                    run_actions: cfg.actions.count(),
-                });
-            }
-            AnyPolicy::LogLinear(LogLinearPolicy::zeros(std::sync::Arc::new(fs)))
-        }
-        Algorithm::Handcoded => {
-            if obs == shared::ObservationModel::VonNeumann {
-                return Err(InitError::HandcodedNeedsMoore);
-            }
-            AnyPolicy::Fixed(crate::handcoded::policy(obs))
-        }
-    })
+    crate::learners::of(cfg.algorithm).initial_policy(cfg)
 }
 
 /// Why a module's starting policy cannot be had.

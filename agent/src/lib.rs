@@ -10,6 +10,7 @@ pub mod features;
 pub mod handcoded;
 pub mod init;
 pub mod learner;
+pub mod learners;
 pub mod node;
 pub mod policy;
 pub mod reference_gait;

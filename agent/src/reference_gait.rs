@@ -142,6 +142,33 @@ pub fn policy(n: u32) -> FixedPolicy {
     FixedPolicy::new(ObservationModel::Moore2, Action::COUNT, for_modules(n))
 }
 
+/// The reference gait as a run's learner (`--algorithm reference`): the table of
+/// [`for_modules`] at the run's robot size, a fixed policy that does not learn.
+pub struct Reference;
+
+impl crate::learners::LearnerKind for Reference {
+    fn label(&self) -> &'static str {
+        "reference gait"
+    }
+
+    fn initial_policy(
+        &self,
+        cfg: &shared::config::RunConfig,
+    ) -> Result<crate::AnyPolicy, crate::init::InitError> {
+        use crate::init::InitError;
+        if cfg.observation != ObservationModel::Moore2 {
+            return Err(InitError::ReferenceNeedsMoore2 {
+                field: "observation",
+            });
+        }
+        if cfg.actions.count() != Action::COUNT {
+            return Err(InitError::ReferenceNeedsMoore2 { field: "actions" });
+        }
+        let n = crate::learners::robot_modules(cfg).ok_or(InitError::ReferenceNeedsSize)?;
+        Ok(crate::AnyPolicy::Fixed(policy(n)))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

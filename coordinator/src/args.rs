@@ -15,6 +15,7 @@ pub enum AlgorithmArg {
     Igaps,
     Llgaps,
     Handcoded,
+    Reference,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -123,6 +124,17 @@ pub struct RunArgs {
     /// IGAPS: which modules make up a stage's robot.
     #[arg(long, value_enum)]
     pub igaps_placement: Option<PlacementArg>,
+    /// IGAPS: start beta's schedule again at each stage (over that stage's most episodes).
+    #[arg(long)]
+    pub igaps_restart_temperature: bool,
+    /// The displacement each module learns from: the robot's (the seeds'), the module's
+    /// own, or its neighbourhood's (in-process runs only).
+    #[arg(long, value_enum)]
+    pub reward_signal: Option<shared::config::RewardSignal>,
+    /// Subtract a running mean of the reward, updated by this step each episode (0: none;
+    /// in-process runs only).
+    #[arg(long)]
+    pub reward_baseline: Option<f64>,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -168,6 +180,7 @@ impl RunArgs {
                 AlgorithmArg::Igaps => Algorithm::Igaps,
                 AlgorithmArg::Llgaps => Algorithm::Llgaps,
                 AlgorithmArg::Handcoded => Algorithm::Handcoded,
+                AlgorithmArg::Reference => Algorithm::Reference,
             };
         }
         let mut lattice_has_obstacles = false;
@@ -258,11 +271,10 @@ impl RunArgs {
         if let Some(f) = &self.features {
             c.features = Some(f.clone());
         }
-        if c.algorithm == Algorithm::Llgaps && c.features.is_none() {
-            c.features = Some(agent::features::default_for(c.observation, c.actions).to_string());
-        }
+        agent::learners::of(c.algorithm).complete(&mut c);
         // Per-algorithm defaults: without --alpha (and without a run.toml to start from),
-        // LLGAPS takes its feature set's learning rate, the one the experiments use.
+        // the learner's (LLGAPS: its feature set's learning rate, the one the experiments
+        // use).
         if self.alpha.is_none() && self.config.is_none() {
             c.alpha = default_alpha(&c);
         }
@@ -275,7 +287,7 @@ impl RunArgs {
         if c.execution == Execution::Async && c.async_spec.is_none() {
             c.async_spec = Some(AsyncSpec::default());
         }
-        if c.algorithm == Algorithm::Igaps {
+        if agent::learners::of(c.algorithm).staged() {
             let target = world::format::initial_lattice(&c.robot)?.module_count() as u32;
             let sizes = match &self.igaps_sizes {
                 Some(s) => s.clone(),
@@ -301,20 +313,29 @@ impl RunArgs {
             if let Some(p) = self.igaps_placement {
                 s.placement = p.placement();
             }
+            if self.igaps_restart_temperature {
+                s.restart_temperature = true;
+            }
             c.igaps = Some(s);
+        }
+        if self.igaps_restart_temperature && c.igaps.is_none() {
+            bail!("--igaps-restart-temperature needs --algorithm igaps");
+        }
+        if let Some(s) = self.reward_signal {
+            c.reward.signal = s;
+        }
+        if let Some(b) = self.reward_baseline {
+            c.reward.baseline = b;
         }
         c.validate()?;
         Ok(c)
     }
 }
 
-/// The learning rate a run of `c`'s algorithm takes by default: the table's for GAPS and
-/// IGAPS, the feature set's for LLGAPS (`agent::features::default_alpha`).
+/// The learning rate a run of `c`'s algorithm takes by default: its learner's (the
+/// table's for GAPS and IGAPS, the feature set's for LLGAPS).
 pub fn default_alpha(c: &RunConfig) -> f64 {
-    match (c.algorithm, &c.features) {
-        (Algorithm::Llgaps, Some(f)) => agent::features::default_alpha(f),
-        _ => shared::config::DEFAULT_ALPHA,
-    }
+    agent::learners::of(c.algorithm).default_alpha(c)
 }
 
 /// IGAPS's default stages: 2, 4, 6, ... (every 2 modules) up to the target.
@@ -335,6 +356,7 @@ pub fn default_igaps(episodes: u32, sizes: Vec<u32>) -> IgapsSchedule {
         plateau_window: 100,
         plateau_tolerance: 0.05,
         carry: 1.0,
+        restart_temperature: false,
         placement: Default::default(),
     }
 }

@@ -67,8 +67,12 @@ pub struct Engine {
     module_rngs: Vec<Pcg64Mcg>,
     /// Episodes run so far (the next episode's index).
     pub episode: u32,
-    /// Total episodes over which beta's schedule runs.
+    /// Beta's schedule runs over `schedule_episodes` episodes from episode
+    /// `schedule_origin` (0 and the run's episodes, unless an IGAPS stage restarts it).
+    schedule_origin: u32,
     schedule_episodes: u32,
+    /// A reward that is not the robot's alone (`cfg.reward`), or `None`: GAPS's update.
+    shaping: Option<crate::reward::Shaping>,
     /// Learning by agreement: the messages the modules sent to each other in the last
     /// episode (one per neighbour and round).
     pub agreement_messages: u64,
@@ -85,6 +89,14 @@ impl Engine {
             Learning::Pooled => 1,
             Learning::Independent | Learning::Agreement => n as usize,
         };
+        let p = policy.as_dyn();
+        let shaping = crate::reward::Shaping::of(
+            cfg.reward,
+            count == 1,
+            n as usize,
+            p.observation().count(),
+            p.actions(),
+        );
         let learners = (0..count)
             .map(|_| Learner::new(policy.clone(), cfg.alpha, beta))
             .collect();
@@ -96,7 +108,9 @@ impl Engine {
                 .map(|i| rng::stream(cfg.seed, Stream::Module(i)))
                 .collect(),
             episode: 0,
+            schedule_origin: 0,
             schedule_episodes: cfg.episodes,
+            shaping,
             agreement_messages: 0,
             agreement_messages_total: 0,
         }
@@ -130,7 +144,17 @@ impl Engine {
 
     /// The temperature of episode `e`.
     pub fn beta_at(&self, e: u32) -> f64 {
-        self.cfg.beta.at(e, self.schedule_episodes)
+        self.cfg.beta.at(
+            e.saturating_sub(self.schedule_origin),
+            self.schedule_episodes,
+        )
+    }
+
+    /// Beta's schedule from now on: over `episodes` episodes from episode `origin` (an
+    /// IGAPS stage that restarts the temperature).
+    pub fn restart_schedule(&mut self, origin: u32, episodes: u32) {
+        self.schedule_origin = origin;
+        self.schedule_episodes = episodes;
     }
 
     /// Runs one episode from the initial configuration and applies the learners' update.
@@ -145,6 +169,9 @@ impl Engine {
         let beta = self.beta_at(self.episode);
         for l in &mut self.learners {
             l.begin_episode(beta);
+        }
+        if let Some(mc) = self.shaping.as_mut().and_then(|s| s.module_counts.as_mut()) {
+            mc.clear();
         }
         match self.cfg.execution {
             Execution::Sync => self.run_sync(&mut on_turn),
@@ -168,12 +195,16 @@ impl Engine {
     #[inline]
     fn round(&mut self, on_turn: &mut impl FnMut(&TurnRecord)) {
         let (learners, rngs) = (&mut self.learners, &mut self.module_rngs);
+        let mut per_module = self.shaping.as_mut().and_then(|s| s.module_counts.as_mut());
         let pooled = learners.len() == 1;
         let episode = self.episode;
         self.core.play_round(|core, id| {
             let o = core.observe(id);
             let li = if pooled { 0 } else { id as usize };
             let a = learners[li].act(o, &mut rngs[id as usize]);
+            if let Some(mc) = per_module.as_mut() {
+                mc.record(id, o, a);
+            }
             let moved = core.apply(id, a);
             on_turn(&TurnRecord {
                 episode,
@@ -229,7 +260,11 @@ impl Engine {
                 continue;
             }
             let li = self.learner_index(id);
-            let a = self.learners[li].act(seen[id as usize], &mut self.module_rngs[id as usize]);
+            let o = seen[id as usize];
+            let a = self.learners[li].act(o, &mut self.module_rngs[id as usize]);
+            if let Some(mc) = self.shaping.as_mut().and_then(|s| s.module_counts.as_mut()) {
+                mc.record(id, o, a);
+            }
             self.core.act_async(id, a, true);
             if self.core.owes(id) {
                 // A hold action makes the next tick come `hold` periods later.
@@ -258,6 +293,10 @@ impl Engine {
         if self.cfg.learning == Learning::Agreement {
             self.agreement_messages = crate::agreement::update(self);
             self.agreement_messages_total += self.agreement_messages;
+            return;
+        }
+        if let Some(s) = &mut self.shaping {
+            s.update(&self.core, &mut self.learners);
             return;
         }
         for l in &mut self.learners {

@@ -55,6 +55,7 @@ pub mod load;
 pub mod plan;
 pub mod pool;
 pub mod provenance;
+pub mod remedies;
 pub mod report;
 pub mod resample;
 pub mod stats;

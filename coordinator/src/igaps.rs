@@ -31,7 +31,9 @@
 //!   0..episodes in `curve.csv` (the `modules` column tells the stage), so IGAPS's
 //!   convergence time is comparable with GAPS's.
 //! - **Temperature.** beta follows `cfg.beta`'s schedule over the run's total episodes, at
-//!   the run's global episode number (not restarted per stage).
+//!   the run's global episode number (not restarted per stage); with
+//!   `igaps.restart_temperature` it starts again at each stage, over the most episodes
+//!   that stage may take ([`StagePlan::budget`]).
 //! - **Randomness.** Stage 0 uses the run's seed (so a one-stage IGAPS run is exactly the
 //!   GAPS run with that seed); stage k > 0 uses the seed drawn from
 //!   `shared::rng::stream(seed, Stream::Aux(STAGE_STREAM + k))`.
@@ -503,6 +505,9 @@ pub fn stage_engine(
         }
     };
     engine.episode = used;
+    if plan.sched.restart_temperature {
+        engine.restart_schedule(used, plan.budget(k, used));
+    }
     Ok(engine)
 }
 
@@ -659,6 +664,7 @@ mod tests {
             plateau_window: per_stage, // 2 * window > per stage: never a plateau
             plateau_tolerance: 0.05,
             carry: 1.0,
+            restart_temperature: false,
             placement: Default::default(),
         }
     }
@@ -798,6 +804,7 @@ mod tests {
             plateau_window: 25,
             plateau_tolerance: 10.0, // anything short of a big jump counts as a plateau
             carry: 1.0,
+            restart_temperature: false,
             placement: Default::default(),
         };
         let c = cfg(4, 400, 1, Some(sched));
@@ -848,6 +855,7 @@ mod tests {
             plateau_window: 5,
             plateau_tolerance: 10.0,
             carry: 1.0,
+            restart_temperature: false,
             placement: Default::default(),
         };
         let c = cfg(4, 40, 1, Some(sched));
@@ -919,6 +927,7 @@ mod tests {
             plateau_window: 100,
             plateau_tolerance: 0.05,
             carry: 1.0,
+            restart_temperature: false,
             placement: Default::default(),
         };
         let c = cfg(4, 1500, 4, Some(sched));

@@ -14,6 +14,7 @@ pub mod optimum;
 pub mod output;
 pub mod plot;
 pub mod render;
+pub mod reward;
 pub mod run_lock;
 pub mod run_loop;
 pub mod swarm;

@@ -11,7 +11,7 @@
 //! `SRMR_BLESS_TRACES=1 cargo test --release -p coordinator trace::`.
 
 use crate::engine::{Engine, EngineError, EpisodeResult, TurnRecord};
-use shared::config::{Algorithm, Execution, RunConfig};
+use shared::config::{Execution, RunConfig};
 use std::fmt::Write as _;
 
 /// The header of `trace.csv`.
@@ -56,7 +56,7 @@ pub fn trace(cfg: &RunConfig) -> Result<Trace, TraceError> {
     if cfg.execution != Execution::Sync {
         return Err(TraceError::Async);
     }
-    if cfg.algorithm == Algorithm::Igaps {
+    if agent::learners::of(cfg.algorithm).staged() {
         return Err(TraceError::Igaps);
     }
     let mut engine = Engine::new(cfg)?;

@@ -9,7 +9,7 @@ use crate::output::{curve_csv, RunDir};
 use crate::run_loop::{open_curve, run_loop, Episodes, Progress, Resumed};
 pub use crate::run_loop::{progress_bar, smoothed, stop_flag, CheckpointOptions, Summary};
 use anyhow::{bail, Result};
-use shared::config::{Algorithm, RunConfig};
+use shared::config::RunConfig;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
@@ -168,9 +168,16 @@ impl Episodes for EngineRun {
 /// clean stop (Ctrl-C); with `ck.resume`, continues from `dir`'s checkpoint. IGAPS runs
 /// stage after stage (`stages.csv`; a resumed run finds its stage from the curve).
 pub fn train_with(cfg: &RunConfig, dir: &RunDir, ck: &CheckpointOptions) -> Result<Summary> {
-    let plan = match cfg.algorithm {
-        Algorithm::Igaps => Some(StagePlan::of(cfg)?),
-        _ => None,
+    if ck.resume && cfg.reward.baseline != 0.0 {
+        bail!(
+            "--resume: a checkpoint does not hold the reward baseline's running means \
+             (run.toml field `reward.baseline`); rerun from the start"
+        );
+    }
+    let plan = if agent::learners::of(cfg.algorithm).staged() {
+        Some(StagePlan::of(cfg)?)
+    } else {
+        None
     };
     let resumed = if ck.resume {
         let r = Resumed::load(dir)?;

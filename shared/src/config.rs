@@ -17,15 +17,26 @@ pub enum Algorithm {
     Llgaps,
     /// The hand-coded eastward locomotion policy (no learning).
     Handcoded,
+    /// The reference gait at the robot's size (no learning; `agent::reference_gait`).
+    Reference,
 }
 
 impl Algorithm {
+    pub const ALL: [Algorithm; 5] = [
+        Algorithm::Gaps,
+        Algorithm::Igaps,
+        Algorithm::Llgaps,
+        Algorithm::Handcoded,
+        Algorithm::Reference,
+    ];
+
     pub const fn name(self) -> &'static str {
         match self {
             Algorithm::Gaps => "gaps",
             Algorithm::Igaps => "igaps",
             Algorithm::Llgaps => "llgaps",
             Algorithm::Handcoded => "handcoded",
+            Algorithm::Reference => "reference",
         }
     }
 }
@@ -193,6 +204,14 @@ pub struct IgapsSchedule {
     /// How a stage's robot is laid out (see `StagePlacement`).
     #[serde(default, skip_serializing_if = "StagePlacement::is_compact")]
     pub placement: StagePlacement,
+    /// Whether beta's schedule starts again at each stage, over that stage's most episodes
+    /// (false, the default: it runs once over the whole run, at the global episode).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub restart_temperature: bool,
+}
+
+fn is_false(v: &bool) -> bool {
+    !*v
 }
 
 fn one() -> f64 {
@@ -244,6 +263,7 @@ impl IgapsSchedule {
             plateau_window,
             plateau_tolerance,
             carry: 1.0,
+            restart_temperature: false,
             placement: StagePlacement::Compact,
         }
     }
@@ -302,6 +322,54 @@ pub struct RunConfig {
     /// Learning by agreement's rounds and what is shared (with `learning = "agreement"`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub agreement: Option<AgreementSpec>,
+    /// The reward each module learns from (default: the robot's, no baseline; a run.toml
+    /// without `[reward]` is such a run).
+    #[serde(default, skip_serializing_if = "RewardSpec::is_default")]
+    pub reward: RewardSpec,
+}
+
+/// Which displacement a module's update is scaled by (docs/MODEL.md, "Local rewards and
+/// a reward baseline").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum RewardSignal {
+    /// The robot's: the eastward displacement of its centre of mass (the seeds' reward).
+    #[default]
+    Robot,
+    /// The module's own eastward displacement over the episode.
+    Own,
+    /// The mean displacement of the module and its face neighbours in the final lattice.
+    Neighbourhood,
+}
+
+impl RewardSignal {
+    pub const fn name(self) -> &'static str {
+        match self {
+            RewardSignal::Robot => "robot",
+            RewardSignal::Own => "own",
+            RewardSignal::Neighbourhood => "neighbourhood",
+        }
+    }
+}
+
+/// The reward a module learns from: its signal, and a running-mean baseline subtracted
+/// from it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RewardSpec {
+    #[serde(default)]
+    pub signal: RewardSignal,
+    /// The baseline's step: after each episode `b += baseline * (R - b)` (from b = 0),
+    /// and the update uses `R - b` with the b from before the episode. 0: no baseline.
+    #[serde(default)]
+    pub baseline: f64,
+}
+
+impl RewardSpec {
+    pub fn is_default(&self) -> bool {
+        *self == RewardSpec::default()
+    }
 }
 
 /// Defaults chosen from the sweep in docs/MODEL.md ("Default alpha and beta").
@@ -331,6 +399,7 @@ impl Default for RunConfig {
             igaps: None,
             async_spec: None,
             agreement: None,
+            reward: RewardSpec::default(),
         }
     }
 }
@@ -416,6 +485,20 @@ impl RunConfig {
             return Err(invalid(
                 "actions",
                 "the hand-coded policy uses the standard nine actions",
+            ));
+        }
+        let b = self.reward.baseline;
+        if !b.is_finite() || !(0.0..=1.0).contains(&b) {
+            return Err(invalid(
+                "reward.baseline",
+                format!("{b} is not a step in [0, 1]"),
+            ));
+        }
+        if self.learning == Learning::Agreement && !self.reward.is_default() {
+            return Err(invalid(
+                "reward",
+                "learning by agreement agrees on the robot's reward from the modules' own \
+                 displacements: it takes no other signal or baseline",
             ));
         }
         if let Some(s) = &self.igaps {

@@ -23,6 +23,10 @@ pub enum ExperimentName {
     /// Learning without a centre (issue 15): pooled, independent, and learning by
     /// agreement at several K, sharing the reward only or the experience too.
     Agreement,
+    /// What makes a large robot learn (issue 24): a reward baseline, local rewards, IGAPS
+    /// with its temperature restarted per stage, agreement, against GAPS and the
+    /// reference gait, at 6 to 70 modules.
+    Remedies,
 }
 
 impl ExperimentName {
@@ -37,6 +41,7 @@ impl ExperimentName {
             ExperimentName::Igaps => "igaps",
             ExperimentName::Alpha => "alpha",
             ExperimentName::Agreement => "agreement",
+            ExperimentName::Remedies => "remedies",
         }
     }
 }
@@ -116,6 +121,7 @@ impl Defaults {
             ExperimentName::Regime | ExperimentName::Igaps => (6_000, vec![6, 10]),
             ExperimentName::Alpha => (6_000, vec![6]),
             ExperimentName::Agreement => (3_000, vec![6, 20]),
+            ExperimentName::Remedies => (20_000, vec![6, 10, 20, 35, 70]),
         };
         Defaults {
             runs: 10,

@@ -159,11 +159,7 @@ pub fn base(
         episodes,
         ..RunConfig::default()
     };
-    if algorithm == Algorithm::Llgaps {
-        c.features = Some(
-            agent::features::default_for(observation, shared::ActionSet::Standard).to_string(),
-        );
-    }
+    agent::learners::of(algorithm).complete(&mut c);
     c.alpha = crate::args::default_alpha(&c);
     c
 }
@@ -516,6 +512,12 @@ pub fn plan(
                 }
                 baselines.extend(baselines_for(&n.to_string(), &g, n, modules_spec(n), moore));
             }
+        }
+        ExperimentName::Remedies => {
+            let (c, b) = super::remedies::conditions(modules, episodes);
+            conditions.extend(c);
+            baselines.extend(b);
+            reference = Some(super::remedies::ROBOT_REWARD.to_string());
         }
         ExperimentName::Agreement => {
             let (c, b) = super::agreement::conditions(modules, episodes);

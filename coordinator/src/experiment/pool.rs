@@ -8,7 +8,7 @@ use crate::optimum::{detect, Verdict};
 use crate::output::{curve_csv, RunDir};
 use crate::train::{progress_bar, run_engine};
 use anyhow::{Context, Result};
-use shared::config::{Algorithm, RunConfig};
+use shared::config::RunConfig;
 use shared::rng::{self, RngCore, Stream};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -59,7 +59,7 @@ pub fn execute(
 
 /// [`execute`], also returning, for IGAPS, the policy carried onto the target robot.
 pub fn execute_carried(cfg: &RunConfig, mut tick: impl FnMut()) -> Result<Executed> {
-    if cfg.algorithm == Algorithm::Igaps {
+    if agent::learners::of(cfg.algorithm).staged() {
         let target = world::format::initial_lattice(&cfg.robot)?.module_count() as u32;
         let mut carried: Carried = None;
         let r = crate::igaps::run_igaps_from(cfg, None, |engine, rows| {
@@ -126,11 +126,7 @@ pub fn execute_plan(
         for r in 0..*runs {
             let cost = f64::from(c.cfg.episodes)
                 * f64::from(c.modules)
-                * if c.cfg.algorithm == Algorithm::Llgaps {
-                    1.5
-                } else {
-                    1.0
-                };
+                * agent::learners::of(c.cfg.algorithm).relative_cost();
             tasks.push(Task {
                 cond: ci,
                 run: r,

@@ -12,7 +12,6 @@ use crate::output::RunDir;
 use crate::plot::{errorbar_plot, errorbar_plot_named, reward_plot, Band, ErrorSeries, HLine};
 use anyhow::Result;
 use plotters::prelude::SeriesLabelPosition;
-use shared::config::Algorithm;
 use std::fmt::Write as _;
 
 /// A CSV writer into memory with `header` written.
@@ -399,7 +398,7 @@ pub fn report(plan: &Plan, results: &[Vec<RunOutcome>], out: &std::path::Path) -
             .zip(cond_res)
             .filter(|(c, _)| &c.group == g)
         {
-            let label = if c.cfg.algorithm == Algorithm::Igaps {
+            let label = if agent::learners::of(c.cfg.algorithm).staged() {
                 format!(
                     "{} (stage of {} modules; earlier stages not shown)",
                     c.label, c.modules

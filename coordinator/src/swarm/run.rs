@@ -12,7 +12,7 @@ use crate::igaps::StagePlan;
 use crate::output::RunDir;
 use crate::run_loop::{open_curve, run_loop, Episodes, Progress, Resumed, Summary};
 use anyhow::{Context, Result};
-use shared::config::{Algorithm, RunConfig};
+use shared::config::RunConfig;
 use shared::transport::{ipc, IpcOptions, IpcTransport, Peer, SwarmLayout, Transport};
 use std::time::Duration;
 
@@ -33,9 +33,24 @@ impl Prepared {
         // Validate the policy set-up and the IGAPS schedule here, where the error is
         // easiest to read.
         agent::init::initial_policy(cfg)?;
-        let plan = match cfg.algorithm {
-            Algorithm::Igaps => Some(StagePlan::new(cfg, lattice)?),
-            _ => None,
+        if !cfg.reward.is_default() {
+            anyhow::bail!(
+                "run.toml field `reward`: the swarm learns from the robot's reward without a \
+                 baseline; local rewards and the baseline are settings of the in-process \
+                 engine (`coordinator train`, `coordinator experiment`)"
+            );
+        }
+        if cfg.igaps.as_ref().is_some_and(|s| s.restart_temperature) {
+            anyhow::bail!(
+                "run.toml field `igaps.restart_temperature`: the swarm runs beta's schedule \
+                 once over the run; restarting it per stage is a setting of the in-process \
+                 engine (`coordinator train`, `coordinator experiment`)"
+            );
+        }
+        let plan = if agent::learners::of(cfg.algorithm).staged() {
+            Some(StagePlan::new(cfg, lattice)?)
+        } else {
+            None
         };
         let resumed = if opts.checkpoints.resume {
             let r = Resumed::load(dir)?;

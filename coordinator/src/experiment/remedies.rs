@@ -1,0 +1,83 @@
+//! `coordinator experiment remedies` (issue 24): what makes a large robot learn. At each
+//! robot size, GAPS with the robot's reward (the seeds' learner, the reference of the
+//! tests) against the remedies, each one learner setting: a reward baseline, each
+//! module's own displacement as its reward, its neighbourhood's, the two together;
+//! IGAPS with its default stages and with the temperature restarted at each stage; at
+//! the largest size also learning by agreement (K = 16, sharing experience) and
+//! independent learners on their own displacement. Beside them, the references: the
+//! reference gait (`--algorithm reference`), the hand-coded policy and the random one.
+
+use super::plan::{base, baselines_for, condition, experiment_igaps, modules_spec, Condition};
+use shared::config::{AgreementShare, AgreementSpec, Algorithm, Learning, RewardSignal};
+use shared::ObservationModel;
+
+/// The label of the reference condition.
+pub const ROBOT_REWARD: &str = "GAPS";
+
+/// The baseline's step of the remedy (a running mean over about 100 episodes).
+pub const BASELINE_STEP: f64 = 0.01;
+
+/// The conditions and baselines at each of `modules`.
+pub fn conditions(modules: &[u32], episodes: u32) -> (Vec<Condition>, Vec<Condition>) {
+    let moore = ObservationModel::Moore2;
+    let largest = modules.iter().copied().max().unwrap_or(0);
+    let mut conditions = Vec::new();
+    let mut baselines = Vec::new();
+    for &n in modules {
+        let g = format!("{n} modules");
+        let gaps = || base(Algorithm::Gaps, modules_spec(n), moore, episodes);
+        let mut add = |key: &str, label: &str, c| {
+            conditions.push(condition(format!("{key}-{n}"), label, &g, n, c));
+        };
+        add("gaps", ROBOT_REWARD, gaps());
+        let mut c = gaps();
+        c.reward.baseline = BASELINE_STEP;
+        add("gaps-baseline", "GAPS, baseline", c);
+        let mut c = gaps();
+        c.reward.signal = RewardSignal::Own;
+        add("gaps-own", "GAPS, own reward", c);
+        let mut c = gaps();
+        c.reward.signal = RewardSignal::Neighbourhood;
+        add("gaps-neighbourhood", "GAPS, neighbourhood reward", c);
+        let mut c = gaps();
+        c.reward.signal = RewardSignal::Own;
+        c.reward.baseline = BASELINE_STEP;
+        add("gaps-own-baseline", "GAPS, own reward, baseline", c);
+        let mut ig = base(Algorithm::Igaps, modules_spec(n), moore, episodes);
+        ig.igaps = Some(experiment_igaps(n, episodes));
+        add("igaps", "IGAPS", ig.clone());
+        if let Some(s) = ig.igaps.as_mut() {
+            s.restart_temperature = true;
+        }
+        add("igaps-restart", "IGAPS, temperature restarted", ig);
+        if n == largest {
+            let mut c = gaps();
+            c.learning = Learning::Agreement;
+            c.agreement = Some(AgreementSpec {
+                rounds: 16,
+                share: AgreementShare::Experience,
+            });
+            add("agree-k16", "agreement experience K=16", c);
+            let mut c = gaps();
+            c.learning = Learning::Independent;
+            c.reward.signal = RewardSignal::Own;
+            add("independent-own", "independent, own reward", c);
+        }
+        let mut r = base(
+            Algorithm::Reference,
+            modules_spec(n),
+            moore,
+            super::plan::BASELINE_EPISODES,
+        );
+        r.alpha = 0.0;
+        baselines.push(Condition {
+            baseline: true,
+            ..condition(format!("reference-{n}"), REFERENCE, &g, n, r)
+        });
+        baselines.extend(baselines_for(&n.to_string(), &g, n, modules_spec(n), moore));
+    }
+    (conditions, baselines)
+}
+
+/// The label of the reference gait among the baselines.
+pub const REFERENCE: &str = "reference gait";
