@@ -2,8 +2,9 @@
 //! robot size, GAPS with the robot's reward (the seeds' learner, the reference of the
 //! tests) against the remedies, each one learner setting: a reward baseline, each
 //! module's own displacement as its reward, its neighbourhood's, the two together;
-//! IGAPS with its default stages and with the temperature restarted at each stage; at
-//! the largest size also learning by agreement (K = 16, sharing experience) and
+//! IGAPS with its default stages; GAPS and IGAPS under a rising temperature (lin-0.5-5),
+//! IGAPS also with that schedule restarted at each stage; at the largest size also
+//! learning by agreement (K = 4, sharing experience) and
 //! independent learners on their own displacement. Beside them, the references: the
 //! reference gait (`--algorithm reference`), the hand-coded policy and the random one.
 
@@ -16,6 +17,13 @@ pub const ROBOT_REWARD: &str = "GAPS";
 
 /// The baseline's step of the remedy (a running mean over about 100 episodes).
 pub const BASELINE_STEP: f64 = 0.01;
+
+/// The rising schedule under which IGAPS's temperature restart is measured.
+pub const RISING: &str = "lin-0.5-5";
+
+/// Agreement rounds at the largest size (each round costs a message per neighbour pair:
+/// K = 16 at 70 modules takes about 5 minutes a run of 20,000 episodes here).
+pub const AGREEMENT_ROUNDS: u32 = 4;
 
 /// The conditions and baselines at each of `modules`.
 pub fn conditions(modules: &[u32], episodes: u32) -> (Vec<Condition>, Vec<Condition>) {
@@ -46,18 +54,29 @@ pub fn conditions(modules: &[u32], episodes: u32) -> (Vec<Condition>, Vec<Condit
         let mut ig = base(Algorithm::Igaps, modules_spec(n), moore, episodes);
         ig.igaps = Some(experiment_igaps(n, episodes));
         add("igaps", "IGAPS", ig.clone());
+        // A restart matters only for a schedule that changes: beta rising 0.5 to 5.
+        let rising = super::plan::parse_schedule(RISING).expect("a valid schedule");
+        let mut c = gaps();
+        c.beta = rising;
+        add("gaps-rising", "GAPS, beta lin-0.5-5", c);
+        ig.beta = rising;
+        add("igaps-rising", "IGAPS, beta lin-0.5-5", ig.clone());
         if let Some(s) = ig.igaps.as_mut() {
             s.restart_temperature = true;
         }
-        add("igaps-restart", "IGAPS, temperature restarted", ig);
+        add(
+            "igaps-rising-restart",
+            "IGAPS, beta lin-0.5-5 restarted per stage",
+            ig,
+        );
         if n == largest {
             let mut c = gaps();
             c.learning = Learning::Agreement;
             c.agreement = Some(AgreementSpec {
-                rounds: 16,
+                rounds: AGREEMENT_ROUNDS,
                 share: AgreementShare::Experience,
             });
-            add("agree-k16", "agreement experience K=16", c);
+            add("agree-k4", "agreement experience K=4", c);
             let mut c = gaps();
             c.learning = Learning::Independent;
             c.reward.signal = RewardSignal::Own;
