@@ -10,15 +10,6 @@ use shared::ObservationModel;
 use std::path::PathBuf;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum AlgorithmArg {
-    Gaps,
-    Igaps,
-    Llgaps,
-    Handcoded,
-    Reference,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum LearningArg {
     Pooled,
     Independent,
@@ -59,9 +50,9 @@ pub struct RunArgs {
     /// given override its fields.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Learning algorithm, or the hand-coded policy.
+    /// Learning algorithm, or a fixed policy (the hand-coded one, the reference gait).
     #[arg(long, value_enum)]
-    pub algorithm: Option<AlgorithmArg>,
+    pub algorithm: Option<Algorithm>,
     /// Number of modules, laid out as a compact rectangle (3x2 for 6).
     #[arg(long, conflicts_with = "lattice")]
     pub modules: Option<u32>,
@@ -175,13 +166,7 @@ impl RunArgs {
             None => RunConfig::default(),
         };
         if let Some(a) = self.algorithm {
-            c.algorithm = match a {
-                AlgorithmArg::Gaps => Algorithm::Gaps,
-                AlgorithmArg::Igaps => Algorithm::Igaps,
-                AlgorithmArg::Llgaps => Algorithm::Llgaps,
-                AlgorithmArg::Handcoded => Algorithm::Handcoded,
-                AlgorithmArg::Reference => Algorithm::Reference,
-            };
+            c.algorithm = a;
         }
         let mut lattice_has_obstacles = false;
         if let Some(n) = self.modules {

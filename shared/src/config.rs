@@ -8,8 +8,9 @@ use crate::{ActionSet, ObservationModel};
 /// The learning algorithm (or fixed policy) a run uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Algorithm {
-    /// GAPS with a lookup table (model.md section 6).
+    /// GAPS with a lookup table (docs/MODEL.md, section 6).
     Gaps,
     /// Incremental GAPS: from 2 modules up to the target, stage by stage.
     Igaps,

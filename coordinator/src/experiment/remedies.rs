@@ -100,3 +100,40 @@ pub fn conditions(modules: &[u32], episodes: u32) -> (Vec<Condition>, Vec<Condit
 
 /// The label of the reference gait among the baselines.
 pub const REFERENCE: &str = "reference gait";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::Engine;
+
+    fn mean_reward(c: &shared::config::RunConfig, episodes: u32) -> f64 {
+        let mut e = Engine::new(c).expect("engine");
+        (0..episodes).map(|_| e.run_episode().reward).sum::<f64>() / f64::from(episodes)
+    }
+
+    /// The plan has every remedy at every size and the extra learners at the largest
+    /// only; its reference baseline is the reference gait (a learner of its own, run by
+    /// the engine like any other), faster than the hand-coded policy at 6 and 20 modules.
+    #[test]
+    fn the_plan_and_its_reference() {
+        let (conds, base) = conditions(&[6, 20], 100);
+        assert_eq!(conds.iter().filter(|c| c.modules == 6).count(), 9);
+        assert_eq!(conds.iter().filter(|c| c.modules == 20).count(), 11);
+        assert!(conds.iter().all(|c| c.cfg.validate().is_ok()));
+        for n in [6, 20] {
+            let r = base
+                .iter()
+                .find(|c| c.label == REFERENCE && c.modules == n)
+                .expect("reference");
+            assert_eq!(r.cfg.algorithm, Algorithm::Reference);
+            let h = base
+                .iter()
+                .find(|c| c.label == super::super::plan::HANDCODED && c.modules == n)
+                .expect("hand-coded");
+            let (mut rc, mut hc) = (r.cfg.clone(), h.cfg.clone());
+            rc.seed = 5;
+            hc.seed = 5;
+            assert!(mean_reward(&rc, 20) > mean_reward(&hc, 20), "{n} modules");
+        }
+    }
+}
