@@ -101,8 +101,10 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from))
         .max(1);
-    if !(args.level > 0.0 && args.level.is_finite()) {
-        bail!("--level: {} is not a share above 0", args.level);
+    if let Some(l) = args.level {
+        if !(l > 0.0 && l.is_finite()) {
+            bail!("--level: {l} is not a share above 0");
+        }
     }
     let opts = PlanOptions {
         schedules: args.schedules.clone().unwrap_or_default(),
@@ -110,7 +112,9 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         alphas: args.alphas.clone().unwrap_or_default(),
     };
     let mut plan = plan(args.name, runs, episodes, args.seed, &modules, &opts)?;
-    plan.level = args.level;
+    if let Some(l) = args.level {
+        plan.level = l;
+    }
     if let Some(a) = args.llgaps_alpha {
         if !a.is_finite() || a < 0.0 {
             bail!("--llgaps-alpha: {a} is not a finite number >= 0");

@@ -2,7 +2,7 @@
 //! the detector's verdict) and per condition (means with standard errors and bootstrap
 //! intervals, Kaplan-Meier medians, stuck counts).
 
-use super::plan::{Plan, HANDCODED, RANDOM};
+use super::plan::{Plan, RANDOM};
 use super::pool::RunOutcome;
 use super::resample::bootstrap_mean_ci;
 use super::stats;
@@ -124,12 +124,13 @@ pub struct Analysis {
 }
 
 /// Measures every run against its robot's random-policy reference.
-/// The level of `plan` on the robot of `group`: its share of the hand-coded reward.
+/// The level of `plan` on the robot of `group`: its share of the reward of the baseline
+/// it is measured against (`plan.level_of`: the hand-coded policy, or the reference gait).
 pub fn level_of(plan: &Plan, references: &[Reference], group: &str) -> f64 {
     let g = plan.baseline_group_of(group).unwrap_or(group);
     references
         .iter()
-        .find(|r| r.group == g && r.label == HANDCODED)
+        .find(|r| r.group == g && r.label == plan.level_of)
         .map_or(f64::INFINITY, |r| plan.level * r.mean)
 }
 

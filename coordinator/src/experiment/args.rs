@@ -85,9 +85,10 @@ pub struct ExperimentArgs {
     #[arg(long, value_delimiter = ',')]
     pub alphas: Option<Vec<f64>>,
     /// The common level of the time-to-level measure, as a share of the hand-coded
-    /// policy's reward on the same robot.
-    #[arg(long, default_value_t = 0.6)]
-    pub level: f64,
+    /// policy's reward on the same robot (remedies: of the reference gait's) [default:
+    /// 0.6; remedies 0.5].
+    #[arg(long)]
+    pub level: Option<f64>,
     /// Run every condition synchronously or asynchronously (the `async` experiment
     /// compares both and ignores this).
     #[arg(long, value_enum)]

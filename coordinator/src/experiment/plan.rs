@@ -75,9 +75,11 @@ pub struct Plan {
     pub baselines: Vec<Condition>,
     pub rule: ConvergenceRule,
     pub detector: DetectorRule,
-    /// The common level of the time-to-level measure: this share of the hand-coded
-    /// policy's reward on the group's robot.
+    /// The common level of the time-to-level measure: this share of the reward of the
+    /// baseline labelled `level_of` (the hand-coded policy, or the reference gait) on the
+    /// group's robot.
     pub level: f64,
+    pub level_of: String,
     /// Tests compare every condition of a group with the one of this label (`None`: every
     /// pair of the group).
     pub reference: Option<String>,
@@ -572,7 +574,16 @@ pub fn plan(
         baselines,
         rule: ConvergenceRule::default(),
         detector: DetectorRule::default(),
-        level: 0.6,
+        level: if name == ExperimentName::Remedies {
+            0.5
+        } else {
+            0.6
+        },
+        level_of: if name == ExperimentName::Remedies {
+            super::remedies::REFERENCE.to_string()
+        } else {
+            HANDCODED.to_string()
+        },
         reference,
         // (the caller may change `level`)
     })

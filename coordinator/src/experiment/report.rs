@@ -577,8 +577,9 @@ pub fn report(plan: &Plan, results: &[Vec<RunOutcome>], out: &std::path::Path) -
             .collect();
         let file = format!("survival-{}.png", slug(g));
         let title = format!(
-            "{g}: share of runs not yet at the level ({:.0} % of hand-coded), Kaplan-Meier",
-            plan.level * 100.0
+            "{g}: share of runs not yet at the level ({:.0} % of {}), Kaplan-Meier",
+            plan.level * 100.0,
+            plan.level_of
         );
         reward_plot(
             &out.join(&file),
