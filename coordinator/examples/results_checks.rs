@@ -20,7 +20,12 @@
 //!   of the time to the level between distinct runs of the size sweep (fig2b's 21 and
 //!   large's 3 at 70 modules; large's 20-module runs are fig2b's);
 //! - `agreement-tost.csv`: two one-sided tests (TOST) of agreement (experience, K = 64)
-//!   against pooled learning at 6 modules.
+//!   against pooled learning at 6 modules;
+//! - `remedies-shares.csv` (when `remedies/` is there): every condition of the remedies
+//!   experiment as a share of the reference gait on its robot, with a 95 % interval, its
+//!   Welch test against GAPS (the robot's reward) and the smallest difference of final
+//!   reward that test detects with 80 % power; IGAPS's Kaplan-Meier median time to the
+//!   level counted from the run's start and from its last stage's start.
 //!
 //! and prints the same tables.
 
@@ -437,6 +442,82 @@ fn agreement_tost(root: &Path, out: &mut Out) -> Result<()> {
     out.write("agreement-tost.csv", &t)
 }
 
+/// Welch's t test of two samples: (difference a - b, its standard error, p two-sided).
+fn welch(a: &[f64], b: &[f64]) -> (f64, f64, f64) {
+    let (na, nb) = (a.len() as f64, b.len() as f64);
+    let (va, vb) = (variance(a) / na, variance(b) / nb);
+    let se = (va + vb).sqrt();
+    let d = mean(a) - mean(b);
+    if se == 0.0 {
+        return (d, 0.0, if d == 0.0 { 1.0 } else { 0.0 });
+    }
+    let df = (va + vb).powi(2) / (va * va / (na - 1.0) + vb * vb / (nb - 1.0));
+    let p = StudentsT::new(0.0, 1.0, df).map_or(f64::NAN, |t| 2.0 * t.sf((d / se).abs()));
+    (d, se, p)
+}
+
+/// The remedies experiment against the reference gait (see the module's docs).
+fn remedies(root: &Path, out: &mut Out) -> Result<()> {
+    let dir = root.join("remedies");
+    let runs = read_csv(&dir.join("runs.csv"))?;
+    let base = read_csv(&dir.join("baselines.csv"))?;
+    let z = |q: f64| Normal::new(0.0, 1.0).map_or(f64::NAN, |n| n.inverse_cdf(q));
+    let (z975, z80) = (z(0.975), z(0.8));
+    let mut t = String::from(
+        "condition,label,modules,runs,final_mean,final_se,reference,share,share_lo,share_hi,diff_vs_gaps,p_vs_gaps,mdd80_vs_gaps,km_median_from_start,km_median_from_last_stage,mean_last_stage_start\n",
+    );
+    let finals =
+        |rows: &[Row]| -> Result<Vec<f64>> { rows.iter().map(|r| r.f64("final_level")).collect() };
+    let conds = by_condition(&runs)?;
+    for (c, g, rows) in &conds {
+        let n: u32 = rows[0].get("modules")?.parse().context("modules")?;
+        let reference = base
+            .iter()
+            .find(|b| {
+                b.get("group").ok() == Some(g.as_str())
+                    && b.get("label").ok() == Some("reference gait")
+            })
+            .with_context(|| format!("remedies/baselines.csv: no reference gait for {g}"))?
+            .f64("mean_reward")?;
+        let f = finals(rows)?;
+        let (m, se) = (mean(&f), (variance(&f) / f.len() as f64).sqrt());
+        let gaps = conds
+            .iter()
+            .find(|(k, gg, _)| gg == g && *k == format!("gaps-{n}"))
+            .with_context(|| format!("remedies: no gaps-{n}"))?;
+        let fg = finals(&gaps.2)?;
+        let (d, dse, p) = welch(&f, &fg);
+        let staged = rows
+            .iter()
+            .any(|r| r.f64("target_from").map_or(false, |x| x > 0.0));
+        let km = |from_last: bool| -> Result<String> {
+            let obs: Vec<Obs> = rows
+                .iter()
+                .map(|r| level_obs(r, from_last))
+                .collect::<Result<_>>()?;
+            Ok(fmt_opt(kaplan_meier(&obs).median()))
+        };
+        let starts: Vec<f64> = rows
+            .iter()
+            .map(|r| r.f64("target_from"))
+            .collect::<Result<_>>()?;
+        let label = rows[0].get("label")?;
+        let _ = writeln!(
+            t,
+            "{c},\"{label}\",{n},{},{m:.4},{se:.4},{reference:.4},{:.4},{:.4},{:.4},{d:.4},{p:.3e},{:.4},{},{},{:.0}",
+            f.len(),
+            m / reference,
+            (m - z975 * se) / reference,
+            (m + z975 * se) / reference,
+            (z975 + z80) * dse,
+            km(false)?,
+            if staged { km(true)? } else { String::new() },
+            mean(&starts),
+        );
+    }
+    out.write("remedies-shares.csv", &t)
+}
+
 fn main() -> Result<()> {
     let root = PathBuf::from(
         std::env::args()
@@ -455,6 +536,9 @@ fn main() -> Result<()> {
     recount(&root, &mut out)?;
     size_sweep(&root, &mut out)?;
     agreement_tost(&root, &mut out)?;
+    if root.join("remedies").join("runs.csv").is_file() {
+        remedies(&root, &mut out)?;
+    }
     print!("{}", out.report);
     Ok(())
 }
