@@ -332,7 +332,7 @@ echo "$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(npr
 echo "load average at start: $(cut -d" " -f1-3 /proc/loadavg) (other work on the machine skews wall-clock figures)"
 echo "== build (release)"
 cargo build --release --workspace --bins --features zenoh -q
-cargo build --release -p shared --example ipc_pingpong -q
+cargo build --release -p transport-ipc --example ipc_pingpong -q
 [ "${ONLY:-}" = placement ] || cargo bench -p coordinator --bench engine --no-run -q 2>/dev/null || cargo bench -p coordinator --bench engine --no-run
 
 if [ "${ONLY:-}" != placement ]; then
@@ -401,7 +401,7 @@ for k in 6 70; do
     line=$("$B/examples/ipc_pingpong" $((PP_ROUNDS / k)) --fanout "$k" --place one-core | tee -a "$OUT/pingpong-fanout.txt" | grep '^\[fanout')
     echo "  a batched round's pattern, one core (load $l): $line"
 done
-# The event that wakes a process: the transport's futex (shared/src/transport/futex_event.rs)
+# The event that wakes a process: the transport's futex (transport-ipc/src/futex_event.rs)
 # against iceoryx2's own unix datagram socket, on bare ports, in turn (three pairs).
 echo "  bare iceoryx2 ports, one core: the futex event against iceoryx2's unix socket event"
 for pair in 1 2 3; do

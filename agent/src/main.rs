@@ -8,8 +8,9 @@ use agent::cli::AgentArgs;
 use agent::node::Agent;
 use anyhow::{Context, Result};
 use clap::Parser;
-use shared::transport::{IpcTransport, Peer, Transport, TransportArgs, TransportKind};
+use shared::transport::{Peer, Transport, TransportArgs, TransportKind};
 use std::time::Duration;
+use transport_ipc::IpcTransport;
 
 #[derive(Parser, Debug, Clone)]
 #[command(
@@ -87,7 +88,7 @@ fn main() -> std::process::ExitCode {
     // The endpoint is closed: without a coordinator, the run's last process removes its
     // files.
     if cli.net.transport == TransportKind::Iceoryx2 {
-        shared::transport::sweep::leave_orphaned(&cli.args.run_id, &parent, Duration::ZERO);
+        transport_ipc::sweep::leave_orphaned(&cli.args.run_id, &parent, Duration::ZERO);
     }
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -104,12 +105,9 @@ fn run(args: &AgentArgs, net: &TransportArgs) -> Result<()> {
     let what = "opening the agent's endpoint";
     match net.transport {
         TransportKind::Iceoryx2 => {
-            let t: IpcTransport = IpcTransport::open(
-                &s.layout,
-                me,
-                &shared::transport::sweep::agent_ipc_options(),
-            )
-            .context(what)?;
+            let t: IpcTransport =
+                IpcTransport::open(&s.layout, me, &transport_ipc::sweep::agent_ipc_options())
+                    .context(what)?;
             run_on(t, s, args)
         }
         #[cfg(feature = "zenoh")]

@@ -1,8 +1,8 @@
 //! `coordinator clean [--dry-run]`: removes the iceoryx2 files of runs whose processes are
-//! all gone (see `shared::transport::sweep`), and the sweep every coordinator start does.
+//! all gone (see `transport_ipc::sweep`), and the sweep every coordinator start does.
 
 use anyhow::{Context, Result};
-use shared::transport::sweep::{self, Swept, Verdict};
+use transport_ipc::sweep::{self, Swept, Verdict};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct CleanArgs {

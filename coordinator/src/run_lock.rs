@@ -18,7 +18,7 @@
 
 use crate::output::RunDir;
 use anyhow::{bail, Context, Result};
-use shared::transport::sweep::ProcessStamp;
+use shared::transport::stamp::ProcessStamp;
 use std::io::{Read, Seek, Write};
 use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};

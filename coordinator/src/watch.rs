@@ -7,10 +7,11 @@
 
 use anyhow::{bail, Context, Result};
 use shared::config::RunConfig;
-use shared::transport::{ipc, IpcOptions, StateObserver, StateWatcher};
+use shared::transport::StateObserver;
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
+use transport_ipc::{self as ipc, IpcOptions, StateWatcher};
 use world::server::StateFrame;
 
 /// The file in a swarm's run directory that names its iceoryx2 namespace.
@@ -124,7 +125,7 @@ pub fn run(args: WatchArgs) -> Result<()> {
     let result = view(&mut w, &layout, &args);
     // The watcher's node is gone: if the run's processes are too, its files go.
     drop(w);
-    shared::transport::sweep::leave(&run_id);
+    transport_ipc::sweep::leave(&run_id);
     result
 }
 

@@ -8,10 +8,11 @@
 use crate::swarm::{assert_nothing_left, processes_with};
 use integration_tests::{bin_dir, fixture, repo_root, run, run_cmd, start, unique, wait_for};
 use integration_tests::{signal, Scratch};
-use shared::transport::{ipc, SwarmLayout};
+use shared::transport::SwarmLayout;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
+use transport_ipc as ipc;
 
 fn files_of(run_id: &str) -> Vec<PathBuf> {
     ipc::run_resources(&SwarmLayout::new(run_id, 1, 1)).expect("list the run's files")

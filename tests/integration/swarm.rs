@@ -3,7 +3,8 @@
 
 use crate::reliability::pid_of;
 use integration_tests::{run, signal, start, unique, wait_for, Scratch};
-use shared::transport::{ipc, SwarmLayout};
+use shared::transport::SwarmLayout;
+use transport_ipc as ipc;
 
 /// The processes still running whose command line mentions `needle`.
 pub(crate) fn processes_with(needle: &str) -> Vec<String> {

@@ -49,14 +49,14 @@
 //!
 //! As in the iceoryx2 backend, an inbox has room for [`hot_buffer_size`] hot frames and
 //! [`ctrl_buffer_size`] control messages from each sender
-//! (shared::transport::ipc). The sender counts what it sent, the receiver acknowledges
+//! (shared::transport). The sender counts what it sent, the receiver acknowledges
 //! what the application took (once half the room is used: one small sample per many
 //! messages); a sender whose receiver's room is used up waits up to its send timeout,
 //! then fails with `ReceiverFull`. Nothing is dropped silently while the links hold.
 //!
 //! [`Routes::Mesh`]: shared::transport::Routes::Mesh
-//! [`hot_buffer_size`]: shared::transport::ipc::hot_buffer_size
-//! [`ctrl_buffer_size`]: shared::transport::ipc::ctrl_buffer_size
+//! [`hot_buffer_size`]: shared::transport::hot_buffer_size
+//! [`ctrl_buffer_size`]: shared::transport::ctrl_buffer_size
 
 pub mod child;
 pub mod join;
@@ -190,7 +190,7 @@ mod tests {
         while let Some(s) = w.try_next().expect("try_next") {
             seen.push(s[0]);
         }
-        let keep = shared::transport::ipc::STATE_BUFFER_SIZE as u8;
+        let keep = shared::transport::STATE_BUFFER_SIZE as u8;
         assert_eq!(seen, (20 - keep..20).collect::<Vec<_>>());
     }
 

@@ -5,7 +5,7 @@
 use crate::keys;
 use crate::live::{LiveView, PeerState};
 use crate::wire::{self, Header, Kind};
-use shared::transport::ipc::{ctrl_buffer_size, hot_buffer_size, STATE_BUFFER_SIZE};
+use shared::transport::{ctrl_buffer_size, hot_buffer_size, STATE_BUFFER_SIZE};
 use shared::transport::{
     HotFrame, Incoming, Peer, StateBroadcast, SwarmLayout, Transport, TransportError,
 };

@@ -9,9 +9,9 @@
 //!   had to be scheduled, close its endpoint and look for other live nodes: 34-42 s on one
 //!   core, issue 23.)
 //! * The world-server gets **SIGTERM**, which it catches
-//!   (`shared::transport::sweep::child_ipc_options`): its blocked `recv` returns, it closes
+//!   (`transport_ipc::sweep::child_ipc_options`): its blocked `recv` returns, it closes
 //!   its endpoint, waits (a few seconds at most) for the agents' nodes to be gone and
-//!   removes the run's files (`shared::transport::sweep::leave_orphaned`).
+//!   removes the run's files (`transport_ipc::sweep::leave_orphaned`).
 //!
 //! Their parent-pid guard stays as the fallback (other systems, or a signal lost).
 //!

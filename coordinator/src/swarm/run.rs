@@ -13,8 +13,9 @@ use crate::output::RunDir;
 use crate::run_loop::{open_curve, run_loop, Episodes, Progress, Resumed, Summary};
 use anyhow::{Context, Result};
 use shared::config::{Algorithm, RunConfig};
-use shared::transport::{ipc, IpcOptions, IpcTransport, Peer, SwarmLayout, Transport};
+use shared::transport::{Peer, SwarmLayout, Transport};
 use std::time::Duration;
+use transport_ipc::{self as ipc, IpcOptions, IpcTransport};
 
 /// A run checked before any node starts.
 struct Prepared {
@@ -97,7 +98,7 @@ pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<S
     tracing::info!(cores = %placed.cores, "{}", placed.reason);
     eprintln!("swarm {}", placed.reason);
     // Stale files of a crashed earlier run under this id go first; a live one is refused.
-    match shared::transport::sweep::remove_if_unused(&run_id) {
+    match transport_ipc::sweep::remove_if_unused(&run_id) {
         Ok(k) => tracing::debug!(removed = k, "stale files of the run id removed"),
         Err(shared::transport::TransportError::RunActive { alive }) => {
             anyhow::bail!(

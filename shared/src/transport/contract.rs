@@ -11,7 +11,7 @@
 
 use std::time::{Duration, Instant};
 
-use super::ipc::STATE_BUFFER_SIZE;
+use super::STATE_BUFFER_SIZE;
 use super::{
     HotFrame, Incoming, Peer, Routes, StateBroadcast, StateObserver, SwarmLayout, Transport,
     TransportError,
@@ -366,7 +366,7 @@ pub fn full_inbox<F: Fabric>(run_id: fn(&str) -> String, polled: bool) {
         agent.send_hot(Peer::World, &frame(0)).expect("send");
         assert!(world.recv(WAIT).expect("recv").is_some());
     }
-    let room = super::ipc::hot_buffer_size(l.senders_to(Peer::World).len());
+    let room = super::hot_buffer_size(l.senders_to(Peer::World).len());
     for i in 0..room {
         agent.send_hot(Peer::World, &frame(i as u32)).expect("send");
     }

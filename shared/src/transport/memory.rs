@@ -1,6 +1,6 @@
-//! In-process backend: the same [`Transport`] contract as [`super::ipc`] on
-//! top of `Mutex` + `Condvar` queues, for testing protocol logic with threads
-//! instead of processes and shared memory.
+//! In-process backend: the same [`Transport`] contract as the iceoryx2 backend (crate
+//! `transport-ipc`) on top of `Mutex` + `Condvar` queues, for testing protocol logic with
+//! threads instead of processes and shared memory.
 //!
 //! Semantics mirror the iceoryx2 backend: the same routing rules, the same
 //! message-size limit, the same bounded inboxes (room for the same number of
@@ -16,7 +16,7 @@ use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, Weak};
 use std::time::{Duration, Instant};
 
-use super::ipc::{ctrl_buffer_size, hot_buffer_size, STATE_BUFFER_SIZE};
+use super::{ctrl_buffer_size, hot_buffer_size, STATE_BUFFER_SIZE};
 use super::{
     deadline_after, remaining, HotFrame, Incoming, Peer, StateBroadcast, StateObserver,
     SwarmLayout, Transport, TransportError,

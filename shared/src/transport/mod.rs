@@ -22,7 +22,7 @@
 //! point-to-point traffic is never dropped silently.
 //!
 //! Backends (each passes the same contract suite, `contract`):
-//! * [`ipc`]: iceoryx2 shared memory between processes of one host;
+//! * iceoryx2 shared memory between processes of one host: the crate `transport-ipc`;
 //! * [`memory`]: in-process channels, for the protocol tests on threads;
 //! * Zenoh over TCP between hosts: the crate `transport-zenoh` (its own crate, so that
 //!   builds without it never compile Zenoh).
@@ -30,38 +30,48 @@
 //! Errors ([`TransportError`]) name what failed in the protocol's terms (a peer,
 //! a route, a full inbox); a backend's own typed error is kept as the source.
 
-// The two backends need iceoryx2 (the memory backend and the contract suite use the ipc
-// backend's buffer sizes); a build without the `ipc` feature (the Python extension) has
-// the transport's types only.
 #[cfg(feature = "clap")]
 pub mod args;
-#[cfg(all(feature = "ipc", any(test, feature = "contract")))]
+#[cfg(any(test, feature = "contract"))]
 pub mod contract;
-#[cfg(feature = "ipc")]
-pub mod futex_event;
-#[cfg(feature = "ipc")]
-pub mod ipc;
-#[cfg(feature = "ipc")]
-pub mod ipc_service;
-#[cfg(feature = "ipc")]
 pub mod memory;
 pub mod stamp;
-#[cfg(feature = "ipc")]
-pub mod sweep;
 
 use std::fmt;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-#[cfg(feature = "ipc")]
-use iceoryx2::prelude::ZeroCopySend;
-
 #[cfg(feature = "clap")]
 pub use args::{TransportArgs, NO_ZENOH};
-#[cfg(feature = "ipc")]
-pub use ipc::{IpcOptions, IpcTransport, StateWatcher};
-#[cfg(feature = "ipc")]
 pub use memory::{MemoryHub, MemoryStateWatcher, MemoryTransport};
+
+// The buffers every backend gives an inbox and a state watcher (the iceoryx2 backend's
+// services are sized by them; the memory and Zenoh backends count against them).
+
+/// Buffer of a state watcher's subscriber (older states are overwritten).
+pub const STATE_BUFFER_SIZE: usize = 4;
+
+/// Most hot frames one sender may have queued at a receiver (see [`hot_buffer_size`]).
+pub const HOT_BUFFER_MAX: usize = 32;
+/// Most control messages one sender may have queued at a receiver.
+pub const CTRL_BUFFER_MAX: usize = 64;
+
+/// Hot-frame buffer of an inbox with `senders` senders, *per sender*: every backend gives
+/// each sender its own queue of this size (iceoryx2: one per publisher-subscriber
+/// connection). `senders + 16`, at most [`HOT_BUFFER_MAX`]: no protocol has one sender
+/// more than a few frames ahead of its receiver, and a queue that grew with N made the
+/// world's and the coordinator's inboxes hold N queues of N slots each (and each sender's data segment N samples): every
+/// agent's connection cost the receiver O(N) to set up, the start-up of N agents O(N²)
+/// (issue 23, docs/results/scale-diagnosis.txt).
+pub fn hot_buffer_size(senders: usize) -> usize {
+    (senders + 16).min(HOT_BUFFER_MAX)
+}
+
+/// Control buffer of an inbox with `senders` senders, per sender: `2 senders + 16`, at most
+/// [`CTRL_BUFFER_MAX`] (see [`hot_buffer_size`]).
+pub fn ctrl_buffer_size(senders: usize) -> usize {
+    (2 * senders + 16).min(CTRL_BUFFER_MAX)
+}
 
 /// A fixed-size frame for the hot path (observe/act), sent zero-copy.
 ///
@@ -69,11 +79,6 @@ pub use memory::{MemoryHub, MemoryStateWatcher, MemoryTransport};
 /// only moves the 40 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
-#[cfg_attr(
-    feature = "ipc",
-    derive(ZeroCopySend),
-    type_name("rlswarm::HotFrame.v1")
-)]
 pub struct HotFrame {
     pub kind: u32,
     pub module: u32,
@@ -420,25 +425,21 @@ impl std::str::FromStr for TransportKind {
     }
 }
 
+// Deadlines of the backends' blocking calls.
+
 /// `now + timeout`, or `None` ("forever") if that is not representable.
-#[cfg(feature = "ipc")]
-pub(crate) fn deadline_after(timeout: Duration) -> Option<std::time::Instant> {
+pub fn deadline_after(timeout: Duration) -> Option<std::time::Instant> {
     std::time::Instant::now().checked_add(timeout)
 }
 
 /// Time left until `deadline` (`None` = forever), capped at one hour per
 /// wait so OS timeouts never overflow.
-#[cfg(feature = "ipc")]
-pub(crate) fn remaining(deadline: Option<std::time::Instant>) -> Duration {
+pub fn remaining(deadline: Option<std::time::Instant>) -> Duration {
     remaining_at(deadline, std::time::Instant::now())
 }
 
 /// [`remaining`] as of `now` (a clock read the caller already made).
-#[cfg(feature = "ipc")]
-pub(crate) fn remaining_at(
-    deadline: Option<std::time::Instant>,
-    now: std::time::Instant,
-) -> Duration {
+pub fn remaining_at(deadline: Option<std::time::Instant>, now: std::time::Instant) -> Duration {
     const MAX_WAIT: Duration = Duration::from_secs(3600);
     match deadline {
         Some(d) => d.saturating_duration_since(now).min(MAX_WAIT),

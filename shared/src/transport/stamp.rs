@@ -1,6 +1,6 @@
 //! Which process owns a run: its pid and its start time, so that a later process given
 //! the same pid is not mistaken for the owner (see the `sweep` module for how the iceoryx2
-//! backend uses it). Needs nothing but `/proc`, so it builds without the `ipc` feature.
+//! backend uses it). Needs nothing but `/proc`.
 
 /// A process, told apart from a later one with the same pid by its start time.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -8,7 +8,8 @@ use agent::node::Agent;
 use anyhow::{Context, Result};
 use clap::Parser;
 use integration_tests::fault::{Fault, FaultyTransport, Host};
-use shared::transport::{IpcTransport, Peer};
+use shared::transport::Peer;
+use transport_ipc::IpcTransport;
 
 #[derive(Parser, Debug, Clone)]
 #[command(
@@ -35,7 +36,7 @@ fn main() -> std::process::ExitCode {
     let result = run(&cli);
     // The endpoint is closed: without a coordinator, the run's last process removes its
     // files.
-    shared::transport::sweep::leave_orphaned(&cli.args.run_id, &parent, std::time::Duration::ZERO);
+    transport_ipc::sweep::leave_orphaned(&cli.args.run_id, &parent, std::time::Duration::ZERO);
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
@@ -55,7 +56,7 @@ fn run(cli: &Cli) -> Result<()> {
     let t: IpcTransport = IpcTransport::open(
         &s.layout,
         Peer::Agent(args.module),
-        &shared::transport::sweep::agent_ipc_options(),
+        &transport_ipc::sweep::agent_ipc_options(),
     )
     .context("opening the agent's endpoint")?;
     let t = FaultyTransport::new(t, fault, args.agents, Host::Process);

@@ -6,11 +6,10 @@
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use shared::config::RunConfig;
-use shared::transport::{
-    IpcTransport, Peer, StateBroadcast, Transport, TransportArgs, TransportKind,
-};
+use shared::transport::{Peer, StateBroadcast, Transport, TransportArgs, TransportKind};
 use std::path::PathBuf;
 use std::time::Duration;
+use transport_ipc::IpcTransport;
 use world::server::{RoundProtocol, World, WorldOptions};
 
 #[derive(Parser)]
@@ -72,7 +71,7 @@ fn serve(args: &ServeArgs) -> Result<()> {
             let t: IpcTransport = IpcTransport::open(
                 &layout,
                 Peer::World,
-                &shared::transport::sweep::child_ipc_options(),
+                &transport_ipc::sweep::child_ipc_options(),
             )
             .context(what)?;
             serve_on(t, cfg, args)
@@ -132,10 +131,10 @@ fn run(cli: Cli) -> Result<()> {
             // got its parent-death signal), the world-server waits for the agents the
             // kernel is killing and removes the run's files.
             if args.net.transport == TransportKind::Iceoryx2 {
-                shared::transport::sweep::leave_orphaned(
+                transport_ipc::sweep::leave_orphaned(
                     &args.run_id,
                     &parent,
-                    shared::transport::sweep::ORPHAN_LEAVE_PATIENCE,
+                    transport_ipc::sweep::ORPHAN_LEAVE_PATIENCE,
                 );
             }
             result

@@ -1,6 +1,6 @@
 //! The iceoryx2 services of the swarm: iceoryx2's `ipc` (and `ipc_threadsafe`) service
 //! with one change, events signalled through a futex in shared memory
-//! ([`super::futex_event`]: one system call to wake a sleeping listener, one to sleep)
+//! ([`crate::futex_event`]: one system call to wake a sleeping listener, one to sleep)
 //! instead of iceoryx2's default unix datagram socket (a socket buffer allocated per
 //! wake-up, a `sendto`, and `fcntl` plus `recvfrom` calls per wait). Everything else is
 //! iceoryx2's: shared memory, zero-copy connections, node monitoring and the clean-up of
@@ -41,7 +41,7 @@ macro_rules! futex_service {
             type SharedMemory = shared_memory::recommended::Ipc<PoolAllocator>;
             type ResizableSharedMemory = resizable_shared_memory::recommended::Ipc<PoolAllocator>;
             type Connection = zero_copy_connection::recommended::Ipc;
-            type Event = super::futex_event::FutexShmCountingBitSet;
+            type Event = crate::futex_event::FutexShmCountingBitSet;
             type Monitoring = monitoring::recommended::Ipc;
             type Reactor = reactor::recommended::Ipc;
             type ArcThreadSafetyPolicy<T: Send + Debug + Abandonable> =

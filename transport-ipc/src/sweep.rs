@@ -1,10 +1,10 @@
 //! Leaving nothing behind after a crash (iceoryx2 backend).
 //!
-//! * **Owner stamps.** A run id made by [`unique_run_id`](super::unique_run_id) begins
+//! * **Owner stamps.** A run id made by [`unique_run_id`](shared::transport::unique_run_id) begins
 //!   with the [`ProcessStamp`] of the process that made it (the coordinator, or a test):
 //!   its pid and its start time in clock ticks since boot (field 22 of `/proc/PID/stat`),
 //!   written `<pid hex>p<start hex>`. The stamp is at most 16 characters, which
-//!   [`run_prefix`](super::ipc::run_prefix) keeps even when it shortens a long id, so the
+//!   [`run_prefix`](crate::ipc::run_prefix) keeps even when it shortens a long id, so the
 //!   run's files tell whose they are; the start time tells a reused pid from the owner.
 //! * **Last one out.** The world-server and the agents, as they leave, remove the run's
 //!   files if no process of the run is alive any more ([`last_one_out`]): after the
@@ -20,14 +20,14 @@
 //!   on the host, so two processes never remove the same run's files at once, and a new
 //!   run under a given id removes a dead one's leftovers before it opens.
 
-use super::ipc::{self, NodeLiveness};
-use super::{IpcOptions, SwarmLayout, TransportError};
+use crate::ipc::{self, IpcOptions, NodeLiveness};
 use iceoryx2::prelude::SignalHandlingMode;
+use shared::transport::{SwarmLayout, TransportError};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime};
 
-pub use super::stamp::ProcessStamp;
+pub use shared::transport::stamp::ProcessStamp;
 
 /// A run whose id carries no owner stamp and none of whose nodes is alive is stale once
 /// its newest file is this old.
@@ -73,7 +73,7 @@ pub const ORPHAN_LEAVE_PATIENCE: Duration = Duration::from_secs(3);
 /// alive any more, looking again for up to `patience` while some still are: the
 /// world-server, told by its parent-death signal that the coordinator died, waits so for
 /// the agents the kernel is killing at the same moment.
-pub fn leave_orphaned(run_id: &str, parent: &crate::guard::ParentWatch, patience: Duration) {
+pub fn leave_orphaned(run_id: &str, parent: &shared::guard::ParentWatch, patience: Duration) {
     if parent.is_supervised() && !parent.gone() {
         return;
     }
@@ -141,7 +141,7 @@ pub fn remove_if_unused(run_id: &str) -> Result<usize, TransportError> {
 /// first one found).
 fn any_node_alive(prefix: &str) -> Result<bool, TransportError> {
     let config = ipc::prefix_config(prefix, &IpcOptions::default())?;
-    ipc::any_alive_node::<super::ipc_service::Ipc>(&config, |_| true)
+    ipc::any_alive_node::<crate::service::Ipc>(&config, |_| true)
 }
 
 /// Called by a process of run `run_id` after it closed its endpoint: if it was the
@@ -178,7 +178,7 @@ pub fn leave(run_id: &str) {
 /// The files of one run found on disk.
 #[derive(Clone, Debug)]
 pub struct RunFiles {
-    /// `rl-<id>_` (see [`run_prefix`](super::ipc::run_prefix)).
+    /// `rl-<id>_` (see [`run_prefix`](crate::ipc::run_prefix)).
     pub prefix: String,
     pub files: Vec<PathBuf>,
     /// The newest modification time among them.
@@ -330,8 +330,9 @@ pub fn sweep(dry_run: bool) -> Result<Vec<Swept>, TransportError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::transport::ipc::run_prefix;
-    use crate::transport::{unique_run_id, IpcTransport, Peer};
+    use crate::ipc::run_prefix;
+    use crate::IpcTransport;
+    use shared::transport::{unique_run_id, Peer};
 
     #[test]
     fn stamps_round_trip_and_survive_into_prefixes() {
@@ -391,12 +392,8 @@ mod tests {
     fn a_live_run_is_judged_live_and_a_sweep_leaves_it_alone() {
         let l = SwarmLayout::new(unique_run_id("sweep-live"), 1, 256);
         let prefix = run_prefix(&l.run_id);
-        let t = IpcTransport::<crate::transport::ipc_service::Ipc>::open(
-            &l,
-            Peer::World,
-            &IpcOptions::default(),
-        )
-        .expect("open");
+        let t = IpcTransport::<crate::service::Ipc>::open(&l, Peer::World, &IpcOptions::default())
+            .expect("open");
         let before = ipc::run_resources(&l).expect("list").len();
         assert!(before > 0);
         let swept = sweep(false).expect("sweep");
@@ -435,12 +432,8 @@ mod tests {
         let l = SwarmLayout::new(id, 1, 256);
         let prefix = run_prefix(&l.run_id);
         drop(
-            IpcTransport::<crate::transport::ipc_service::Ipc>::open(
-                &l,
-                Peer::World,
-                &IpcOptions::default(),
-            )
-            .expect("open"),
+            IpcTransport::<crate::service::Ipc>::open(&l, Peer::World, &IpcOptions::default())
+                .expect("open"),
         );
         let run = runs_on_disk()
             .expect("runs")

@@ -1,7 +1,7 @@
 //! Ping-pong between two processes over the iceoryx2 transport.
 //!
 //! ```text
-//! cargo run --release -p shared --example ipc_pingpong -- [ROUNDS] [--raw] [--idle SECS] [--agents N]
+//! cargo run --release -p transport-ipc --example ipc_pingpong -- [ROUNDS] [--raw] [--idle SECS] [--agents N]
 //!     [--place one-core|spread] [--fanout K] [--events futex|socket]
 //! ```
 //!
@@ -27,7 +27,7 @@
 //! runs the same pattern on bare iceoryx2 ports (no ordering header, no
 //! bookkeeping) to show the transport's own overhead; `--events socket` runs it on
 //! iceoryx2's own `ipc` service (events through a unix datagram socket) instead of the
-//! transport's (events through a futex, `shared::transport::ipc_service`), to show what
+//! transport's (events through a futex, `transport_ipc::service`), to show what
 //! the event mechanism costs.
 //!
 //! Afterwards both processes block in `recv` with no traffic for `SECS`
@@ -37,9 +37,9 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use shared::cpus::CpuSet;
-use shared::transport::ipc as tipc;
-use shared::transport::ipc::{IpcOptions, IpcTransport};
 use shared::transport::{unique_run_id, HotFrame, Incoming, Peer, SwarmLayout, Transport};
+use transport_ipc as tipc;
+use transport_ipc::{HotSample, IpcOptions, IpcTransport};
 
 type Error = Box<dyn std::error::Error>;
 
@@ -113,7 +113,7 @@ fn main() -> Result<(), Error> {
         let layout = SwarmLayout::new(run_id, agents, 1024);
         return match mode {
             Some("raw-socket") => raw::child::<iceoryx2::prelude::ipc::Service>(&layout),
-            Some("raw-futex") => raw::child::<shared::transport::ipc_service::Ipc>(&layout),
+            Some("raw-futex") => raw::child::<transport_ipc::service::Ipc>(&layout),
             _ => child(&layout, me),
         };
     }
@@ -183,9 +183,7 @@ fn main() -> Result<(), Error> {
         (true, _) if socket_events => {
             raw::parent::<iceoryx2::prelude::ipc::Service>(&layout, rounds, idle, &placed)
         }
-        (true, _) => {
-            raw::parent::<shared::transport::ipc_service::Ipc>(&layout, rounds, idle, &placed)
-        }
+        (true, _) => raw::parent::<transport_ipc::service::Ipc>(&layout, rounds, idle, &placed),
         (false, Some(k)) => fanout_parent(&layout, rounds, k, &placed),
         (false, None) => parent(&layout, rounds, idle, &placed),
     };
@@ -449,8 +447,8 @@ mod raw {
     use iceoryx2::service::Service;
 
     struct End<S: Service> {
-        publisher: Publisher<S, HotFrame, ()>,
-        subscriber: Subscriber<S, HotFrame, ()>,
+        publisher: Publisher<S, HotSample, ()>,
+        subscriber: Subscriber<S, HotSample, ()>,
         notifier: Notifier<S>,
         listener: Listener<S>,
         _node: Node<S>,
@@ -458,7 +456,7 @@ mod raw {
 
     /// The events' kind, for the child's command line and the report.
     fn mode<S: Service>() -> &'static str {
-        if std::any::type_name::<S>().contains("ipc_service") {
+        if std::any::type_name::<S>().starts_with("transport_ipc::") {
             "raw-futex"
         } else {
             "raw-socket"
@@ -475,7 +473,7 @@ mod raw {
             .create::<S>()?;
         let pubsub = |to: &str| {
             node.service_builder(&ServiceName::new(&format!("raw/{to}/hot")).expect("valid name"))
-                .publish_subscribe::<HotFrame>()
+                .publish_subscribe::<HotSample>()
                 .enable_safe_overflow(false)
                 .history_size(0)
                 .subscriber_max_buffer_size(4)
@@ -508,7 +506,7 @@ mod raw {
 
     impl<S: Service> End<S> {
         fn send(&self, f: HotFrame) -> Result<(), Error> {
-            if self.publisher.send_copy(f)? == 0 {
+            if self.publisher.send_copy(HotSample(f))? == 0 {
                 return Err("no receiver".into());
             }
             self.notifier.notify()?;
@@ -520,7 +518,7 @@ mod raw {
             loop {
                 self.listener.try_wait(|_| {})?;
                 if let Some(s) = self.subscriber.receive()? {
-                    return Ok(Some(*s.payload()));
+                    return Ok(Some(s.payload().0));
                 }
                 let remaining = timeout.saturating_sub(start.elapsed());
                 if remaining.is_zero() {

@@ -9,7 +9,7 @@
 //!
 //! | service          | pattern                               | purpose                  |
 //! |------------------|---------------------------------------|--------------------------|
-//! | `swarm/P/hot`    | pub-sub, `HotFrame`, header `MsgHeader` | hot path frames        |
+//! | `swarm/P/hot`    | pub-sub, `HotSample`, header `MsgHeader` | hot path frames       |
 //! | `swarm/P/ctrl`   | pub-sub, `[u8]`, header `MsgHeader`   | control, ≤ max_ctrl_bytes |
 //! | `swarm/P/wake`   | event                                 | "you have mail"          |
 //!
@@ -75,10 +75,10 @@
 //!
 //! # Threads
 //!
-//! `IpcTransport<ipc_service::Ipc>` (the default: iceoryx2's `ipc` service with
-//! futex events, see [`super::ipc_service`]) is `!Send`: its ports use a
+//! `IpcTransport<service::Ipc>` (the default: iceoryx2's `ipc` service with
+//! futex events, see [`crate::service`]) is `!Send`: its ports use a
 //! single-threaded reference count. Keep it on the thread that
-//! opened it. [`IpcTransportThreadsafe`] (`ipc_service::IpcThreadsafe`, mutex
+//! opened it. [`IpcTransportThreadsafe`] (`service::IpcThreadsafe`, mutex
 //! protected ports) is `Send` and talks to the same services, e.g. for a tokio
 //! based process that needs to move the endpoint into `spawn_blocking`.
 //!
@@ -90,7 +90,7 @@
 //! directory, by default `/tmp/iceoryx2/`, here [`IPC_ROOT`] =
 //! `/dev/shm/iceoryx2/` (static service configs `services/<prefix>*.service`,
 //! node details and tags `nodes/<node id>/<prefix>*`). The events' futex
-//! words live in POSIX shared memory too (`ipc_service`; iceoryx2's own unix
+//! words live in POSIX shared memory too (`service`; iceoryx2's own unix
 //! datagram sockets, `<prefix>*.event` in the root directory, are not used).
 //! When every endpoint of a run is dropped iceoryx2 removes all of them
 //! except one persistent segment per prefix, the node-id counter
@@ -117,14 +117,14 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
-use super::ipc_service;
-use super::{
-    deadline_after, remaining, remaining_at, HotFrame, Incoming, Peer, StateBroadcast,
-    StateObserver, SwarmLayout, Transport, TransportError,
+use crate::service;
+use shared::transport::{
+    ctrl_buffer_size, deadline_after, hot_buffer_size, remaining, remaining_at, HotFrame, Incoming,
+    Peer, StateBroadcast, StateObserver, SwarmLayout, Transport, TransportError, STATE_BUFFER_SIZE,
 };
 
 /// The thread-safe variant of the iceoryx2 backend (`Send`).
-pub type IpcTransportThreadsafe = IpcTransport<ipc_service::IpcThreadsafe>;
+pub type IpcTransportThreadsafe = IpcTransport<service::IpcThreadsafe>;
 
 /// Event id of a notification that names no subscriber (a sender's retry while the
 /// receiver has not connected yet): the receiver drains both.
@@ -160,32 +160,8 @@ const TERMINATION_POLL: Duration = Duration::from_millis(100);
 /// most this long after a signal, well within [`TERMINATION_POLL`].
 const TERMINATION_CHECK_EVERY: Duration = Duration::from_millis(10);
 
-/// Buffer of a state watcher's subscriber (older states are overwritten).
-pub const STATE_BUFFER_SIZE: usize = 4;
 /// Maximum number of simultaneous state watchers per run.
 pub const STATE_MAX_WATCHERS: usize = 16;
-
-/// Most hot frames one sender may have queued at a receiver (see [`hot_buffer_size`]).
-pub const HOT_BUFFER_MAX: usize = 32;
-/// Most control messages one sender may have queued at a receiver.
-pub const CTRL_BUFFER_MAX: usize = 64;
-
-/// Hot-frame buffer of an inbox with `senders` senders, *per sender*: iceoryx2 gives every
-/// publisher-subscriber connection its own queue of this size. `senders + 16`, at most
-/// [`HOT_BUFFER_MAX`]: no protocol has one sender more than a few frames ahead of its
-/// receiver, and a queue that grew with N made the world's and the coordinator's inboxes
-/// hold N queues of N slots each (and each sender's data segment N samples): every
-/// agent's connection cost the receiver O(N) to set up, the start-up of N agents O(N²)
-/// (issue 23, docs/results/scale-diagnosis.txt).
-pub fn hot_buffer_size(senders: usize) -> usize {
-    (senders + 16).min(HOT_BUFFER_MAX)
-}
-
-/// Control buffer of an inbox with `senders` senders, per sender: `2 senders + 16`, at most
-/// [`CTRL_BUFFER_MAX`] (see [`hot_buffer_size`]).
-pub fn ctrl_buffer_size(senders: usize) -> usize {
-    (2 * senders + 16).min(CTRL_BUFFER_MAX)
-}
 
 /// Options of the iceoryx2 backend. Must not influence service settings, so
 /// processes may differ in them.
@@ -301,6 +277,21 @@ pub fn prefix_config(prefix: &str, options: &IpcOptions) -> Result<Config, Trans
     config.global.node.cleanup_dead_nodes_on_destruction = auto;
     config.global.service.cleanup_dead_nodes_on_open = auto;
     Ok(config)
+}
+
+/// The hot frame as it lies in shared memory: [`HotFrame`] (`#[repr(C)]`, six integers)
+/// under the iceoryx2 type name it has always had, so that `shared` needs no iceoryx2.
+#[repr(transparent)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct HotSample(pub HotFrame);
+
+// SAFETY: `HotFrame` is `#[repr(C)]` and holds only `u32`s and `u64`s (no pointers, no
+// references, no heap), so it is valid in any process that maps it; the wrapper is
+// `#[repr(transparent)]`. The type name is the one the derive gave `HotFrame`.
+unsafe impl ZeroCopySend for HotSample {
+    unsafe fn type_name() -> &'static str {
+        "rlswarm::HotFrame.v1"
+    }
 }
 
 /// Per-sender→receiver ordering information carried by every inbox message.
@@ -479,7 +470,7 @@ fn event_transient(e: &EventOpenOrCreateError) -> bool {
     }
 }
 
-type HotService<S> = PubSubFactory<S, HotFrame, MsgHeader>;
+type HotService<S> = PubSubFactory<S, HotSample, MsgHeader>;
 type CtrlService<S> = PubSubFactory<S, [u8], MsgHeader>;
 type StateService<S> = PubSubFactory<S, [u8], ()>;
 
@@ -501,7 +492,7 @@ fn open_inbox_services<S: Service>(
     let name = service_name(&hot_n)?;
     let hot = retry(&hot_n, deadline, pubsub_transient, || {
         node.service_builder(&name)
-            .publish_subscribe::<HotFrame>()
+            .publish_subscribe::<HotSample>()
             .user_header::<MsgHeader>()
             .enable_safe_overflow(false)
             .history_size(0)
@@ -633,7 +624,7 @@ fn wait_err(e: impl std::error::Error + Send + Sync + 'static) -> TransportError
 struct Outbox<S: Service> {
     /// The peer this outbox sends to.
     to: Peer,
-    hot: Publisher<S, HotFrame, MsgHeader>,
+    hot: Publisher<S, HotSample, MsgHeader>,
     ctrl: Publisher<S, [u8], MsgHeader>,
     notifier: Notifier<S>,
     services: InboxServices<S>,
@@ -744,8 +735,8 @@ impl Pending {
 
 /// One participant's endpoint on the iceoryx2 backend. See the module docs.
 ///
-/// `IpcTransport` (default `S = ipc_service::Ipc`) is `!Send`.
-pub struct IpcTransport<S: Service = ipc_service::Ipc> {
+/// `IpcTransport` (default `S = service::Ipc`) is `!Send`.
+pub struct IpcTransport<S: Service = service::Ipc> {
     me: Peer,
     layout: SwarmLayout,
     send_timeout: Duration,
@@ -761,7 +752,7 @@ pub struct IpcTransport<S: Service = ipc_service::Ipc> {
     /// When a `recv` that finds messages looks at the termination flag next.
     next_termination_check: Instant,
     listener: Listener<S>,
-    hot_sub: Subscriber<S, HotFrame, MsgHeader>,
+    hot_sub: Subscriber<S, HotSample, MsgHeader>,
     ctrl_sub: Subscriber<S, [u8], MsgHeader>,
     /// By [`peer_slot`]: `Some` for every peer this endpoint sends to.
     outboxes: Vec<Option<Outbox<S>>>,
@@ -1231,7 +1222,7 @@ impl<S: Service> IpcTransport<S> {
         while left > 0 {
             match self.hot_sub.receive() {
                 Ok(Some(s)) => {
-                    batch.push((*s.user_header(), Incoming::Hot(*s.payload())));
+                    batch.push((*s.user_header(), Incoming::Hot(s.payload().0)));
                     left -= 1;
                 }
                 Ok(None) => break,
@@ -1375,7 +1366,7 @@ impl<S: Service> Transport for IpcTransport<S> {
             })?;
             *sample.user_header_mut() = header;
             sample
-                .write_payload(*frame)
+                .write_payload(HotSample(*frame))
                 .send()
                 .map_err(|e| Self::map_send_err(to, waited, e))
         })?;
@@ -1574,7 +1565,7 @@ impl<S: Service> StateBroadcast for IpcTransport<S> {
 /// number up to [`STATE_MAX_WATCHERS`]). Receives the newest state published
 /// before it opened, then every state it keeps up with; a slow watcher loses
 /// the oldest buffered states. `!Send` like [`IpcTransport`].
-pub struct StateWatcher<S: Service = ipc_service::Ipc> {
+pub struct StateWatcher<S: Service = service::Ipc> {
     listener: Listener<S>,
     subscriber: Subscriber<S, [u8], ()>,
     _services: (StateService<S>, EventFactory<S>),
@@ -1743,7 +1734,7 @@ pub fn list_nodes(layout: &SwarmLayout) -> Result<Vec<NodeInfo>, TransportError>
 
 /// Every iceoryx2 node of the run whose files begin with `prefix`.
 pub fn list_prefix_nodes(prefix: &str) -> Result<Vec<NodeInfo>, TransportError> {
-    list_nodes_with::<ipc_service::Ipc>(&prefix_config(prefix, &IpcOptions::default())?)
+    list_nodes_with::<service::Ipc>(&prefix_config(prefix, &IpcOptions::default())?)
 }
 
 /// The nodes of the run whose process died without cleaning up (e.g. a
@@ -1773,7 +1764,7 @@ pub fn cleanup_dead_nodes(layout: &SwarmLayout) -> Result<CleanupReport, Transpo
 fn cleanup_prefix_dead_nodes(prefix: &str) -> Result<CleanupReport, TransportError> {
     let config = prefix_config(prefix, &IpcOptions::default())?;
     let mut dead = Vec::new();
-    Node::<ipc_service::Ipc>::list(&config, |state| {
+    Node::<service::Ipc>::list(&config, |state| {
         if let NodeState::Dead(v) = state {
             dead.push(v);
         }
@@ -1926,7 +1917,7 @@ pub fn remove_prefix_resources(prefix: &str) -> Result<usize, TransportError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::transport::unique_run_id;
+    use shared::transport::unique_run_id;
 
     fn layout(tag: &str, agents: u32, max_ctrl: usize) -> SwarmLayout {
         SwarmLayout::new(unique_run_id(tag), agents, max_ctrl)
@@ -1966,7 +1957,7 @@ mod tests {
         options: IpcOptions,
     }
 
-    impl crate::transport::contract::Fabric for IpcFabric {
+    impl shared::transport::contract::Fabric for IpcFabric {
         type T = IpcTransport;
         type W = StateWatcher;
         type Guard = Cleanup;
@@ -1995,7 +1986,7 @@ mod tests {
     }
 
     mod contract {
-        crate::contract_tests!(super::IpcFabric, crate::transport::unique_run_id);
+        shared::contract_tests!(super::IpcFabric, shared::transport::unique_run_id);
     }
 
     #[test]
@@ -2109,7 +2100,10 @@ mod tests {
     /// many frames as a connected one (the contract runs the connected case).
     #[test]
     fn full_inbox_refuses_after_send_timeout_before_the_first_receive() {
-        crate::transport::contract::full_inbox::<IpcFabric>(crate::transport::unique_run_id, false);
+        shared::transport::contract::full_inbox::<IpcFabric>(
+            shared::transport::unique_run_id,
+            false,
+        );
     }
 
     #[test]
@@ -2154,7 +2148,7 @@ mod tests {
             let _a1 = open(&l, Peer::Agent(1));
             assert!(!world.has_watchers(), "nobody watches yet");
             let mut w =
-                StateWatcher::<ipc_service::Ipc>::open(&l, "x", &IpcOptions::default()).unwrap();
+                StateWatcher::<service::Ipc>::open(&l, "x", &IpcOptions::default()).unwrap();
             a0.send_ctrl(Peer::World, &[1; 8000]).unwrap();
             coord.send_hot(Peer::Agent(0), &frame(1)).unwrap();
             assert!(world.has_watchers(), "the watcher is subscribed");
@@ -2226,8 +2220,7 @@ mod tests {
         let mut agent = open(&l, Peer::Agent(0));
         agent.send_ctrl(Peer::World, b"x").unwrap();
         world.recv(Duration::from_millis(10)).unwrap();
-        let mut w =
-            StateWatcher::<ipc_service::Ipc>::open(&l, "s", &IpcOptions::default()).unwrap();
+        let mut w = StateWatcher::<service::Ipc>::open(&l, "s", &IpcOptions::default()).unwrap();
         world.publish_state(b"s").unwrap();
         w.next(Duration::from_millis(10)).unwrap();
         // SIGINT = 2, SIGTERM = 15: still SIG_DFL (0)
@@ -2261,8 +2254,7 @@ mod tests {
             let (i, n) = spec.split_once('/').unwrap();
             let (i, n): (u32, u32) = (i.parse().unwrap(), n.parse().unwrap());
             let l = SwarmLayout::new(run, n, 4096);
-            let mut agent =
-                IpcTransport::<ipc_service::Ipc>::open(&l, Peer::Agent(i), &opts).unwrap();
+            let mut agent = IpcTransport::<service::Ipc>::open(&l, Peer::Agent(i), &opts).unwrap();
             for to in [Peer::World, Peer::Coordinator] {
                 assert!(agent.wait_connected(to, Duration::from_secs(30)).unwrap());
                 agent.send_ctrl(to, &i.to_le_bytes()).unwrap();
@@ -2284,7 +2276,7 @@ mod tests {
             return;
         }
         let l = SwarmLayout::new(run, 1, 4096);
-        let mut agent = IpcTransport::<ipc_service::Ipc>::open(&l, Peer::Agent(0), &opts).unwrap();
+        let mut agent = IpcTransport::<service::Ipc>::open(&l, Peer::Agent(0), &opts).unwrap();
         agent.send_ctrl(Peer::World, b"up").unwrap();
         loop {
             match agent.recv(Duration::from_secs(60)) {
@@ -2330,7 +2322,7 @@ mod tests {
                 .args([
                     "--ignored",
                     "--exact",
-                    "transport::ipc::tests::child_agent",
+                    "ipc::tests::child_agent",
                     "--nocapture",
                 ])
                 .env(CHILD_ENV, &l.run_id)
@@ -2351,7 +2343,7 @@ mod tests {
             .map(|i| {
                 Child(
                     std::process::Command::new(std::env::current_exe().unwrap())
-                        .args(["--ignored", "--exact", "transport::ipc::tests::child_agent"])
+                        .args(["--ignored", "--exact", "ipc::tests::child_agent"])
                         .env(CHILD_ENV, &l.run_id)
                         .env(CHILD_BURST_ENV, format!("{i}/{N}"))
                         .stdout(std::process::Stdio::null())
