@@ -16,7 +16,7 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-use coordinator::engine::Engine;
+use learning::engine::Engine;
 use shared::config::RunConfig;
 use shared::rng::{self, Pcg64Mcg, Stream};
 

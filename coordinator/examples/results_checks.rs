@@ -25,9 +25,9 @@
 //! and prints the same tables.
 
 use anyhow::{bail, Context, Result};
-use coordinator::experiment::resample::holm;
-use coordinator::experiment::stats::{mean, variance};
-use coordinator::experiment::survival::{kaplan_meier, log_rank, Obs};
+use experiments::experiment::resample::holm;
+use experiments::experiment::stats::{mean, variance};
+use experiments::experiment::survival::{kaplan_meier, log_rank, Obs};
 use statrs::distribution::{ContinuousCDF, Normal, StudentsT};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;

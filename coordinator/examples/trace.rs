@@ -1,5 +1,5 @@
 //! Prints an episode of the hand-coded policy frame by frame (a debugging aid).
-use coordinator::engine::Engine;
+use learning::engine::Engine;
 use shared::config::{Algorithm, RunConfig};
 
 fn main() {

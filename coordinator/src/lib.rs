@@ -1,22 +1,7 @@
-//! The coordinator: the in-process engine, experiments, and the supervisor of the swarm.
+//! The coordinator: the swarm's driver and supervisor (`swarm`), `watch` and `clean`. The
+//! in-process learning and the run loop are the crate `learning`, the experiments the crate
+//! `experiments`; the binary (`main.rs`) parses the command line and calls them.
 
-pub mod agreement;
-pub mod args;
-pub mod checkpoint;
-pub mod checkpoint_writer;
 pub mod clean;
-pub mod convergence;
-pub mod curve;
-pub mod engine;
-pub mod experiment;
-pub mod igaps;
-pub mod optimum;
-pub mod output;
-pub mod plot;
-pub mod render;
-pub mod run_lock;
-pub mod run_loop;
 pub mod swarm;
-pub mod trace;
-pub mod train;
 pub mod watch;

@@ -2,9 +2,9 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use coordinator::args::RunArgs;
-use coordinator::run_lock::{self, Claim, Intent};
-use coordinator::train::CheckpointOptions;
+use learning::args::RunArgs;
+use learning::run_lock::{self, Claim, Intent};
+use learning::train::CheckpointOptions;
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -45,7 +45,7 @@ struct CheckpointArgs {
 
 impl CheckpointArgs {
     /// The run's configuration, its output directory claimed for the run's life (see
-    /// `coordinator::run_lock`) and the checkpoint options. A run to resume that was
+    /// `learning::run_lock`) and the checkpoint options. A run to resume that was
     /// killed before its first checkpoint starts again from its first episode.
     fn resolve(
         &self,
@@ -64,7 +64,7 @@ impl CheckpointArgs {
                 let p = dir.join("run.toml");
                 let cfg = shared::config::RunConfig::load(&p)
                     .with_context(|| format!("--resume: loading {}", p.display()))?;
-                if !dir.join(coordinator::checkpoint::FILE_NAME).exists() {
+                if !dir.join(learning::checkpoint::FILE_NAME).exists() {
                     tracing::warn!(
                         "--resume: {} has no checkpoint yet; the run starts from its first episode",
                         dir.display()
@@ -148,9 +148,9 @@ enum Command {
         rounds: world::server::RoundProtocol,
     },
     /// Reproduce one of the seeds' experiments: parallel runs, CSVs and PNG plots.
-    Experiment(coordinator::experiment::ExperimentArgs),
+    Experiment(experiments::experiment::ExperimentArgs),
     /// Draw an episode of a saved policy: a strip of frames (.png) or an animation (.gif).
-    Render(coordinator::render::RenderArgs),
+    Render(experiments::render::RenderArgs),
     /// Watch a running swarm's robot in the terminal, live (from another terminal).
     Watch(coordinator::watch::WatchArgs),
     /// Remove the shared-memory files of runs whose processes are all gone (every
@@ -228,7 +228,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Train { run, out, ck } => {
             let (cfg, claim, checkpoints) = ck.resolve(&run, out)?;
             let dir = &claim.dir;
-            let summary = coordinator::train::train_with(&cfg, dir, &checkpoints)?;
+            let summary = learning::train::train_with(&cfg, dir, &checkpoints)?;
             summary.print(&format!(
                 "train {} ({} modules)",
                 cfg.algorithm.name(),
@@ -237,8 +237,8 @@ fn run(cli: Cli) -> Result<()> {
             println!("  outputs in {}", dir.dir.display());
             Ok(())
         }
-        Command::Experiment(args) => coordinator::experiment::run(args),
-        Command::Render(args) => coordinator::render::run(args),
+        Command::Experiment(args) => experiments::experiment::run(args),
+        Command::Render(args) => experiments::render::run(args),
         Command::Watch(args) => coordinator::watch::run(args),
         Command::Clean(args) => coordinator::clean::run(args),
     }

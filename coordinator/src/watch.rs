@@ -14,8 +14,7 @@ use std::time::{Duration, Instant};
 use transport_ipc::{self as ipc, IpcOptions, StateWatcher};
 use world::server::StateFrame;
 
-/// The file in a swarm's run directory that names its iceoryx2 namespace.
-pub const RUN_ID_FILE: &str = "run-id";
+pub use learning::output::RUN_ID_FILE;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct WatchArgs {

@@ -103,7 +103,7 @@ def bysize(d):
 
 
 def fisher(a, na, b, nb):
-    """Two-sided Fisher exact test (as coordinator/src/experiment/resample.rs)."""
+    """Two-sided Fisher exact test (as experiments/src/experiment/resample.rs)."""
     from math import comb
     k, n = a + b, na + nb
     p = lambda x: comb(k, x) * comb(n - k, na - x) / comb(n, na)

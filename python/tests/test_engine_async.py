@@ -9,7 +9,7 @@ clock ticks from the world's stream, the same stale observations, the same moves
 episode's reward (``==``), moves and failed moves are compared.
 
 What this cannot show: the engine records no per-action trace of an asynchronous episode
-(``coordinator/src/trace.rs`` traces synchronous rounds only), and a learning policy's
+(``learning/src/trace.rs`` traces synchronous rounds only), and a learning policy's
 actions come from the module streams through the learner's sampler; so the replay is of
 a fixed policy's episodes, compared episode by episode, not action by action.
 """

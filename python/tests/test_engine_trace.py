@@ -2,7 +2,7 @@
 
 ``tests/fixtures/engine-trace/<case>/`` holds a run's ``run.toml``, the engine's trace of
 every turn (``trace.csv``: episode, round, module, observation, action, moved) and its
-``curve.csv``; a Rust test (``coordinator/src/trace.rs``) checks they are still what the
+``curve.csv``; a Rust test (``learning/src/trace.rs``) checks they are still what the
 engine plays. Here the environments get the engine's actions and must show the same
 turn order and observations, the same moves, and the engine's rewards exactly.
 """

@@ -52,7 +52,7 @@ fn in_agreement_the_coordinator_carries_no_learning_message() {
     threads(&cfg, &s.join("agree"), &options(), &[]).expect("swarm on threads");
     let rows = messages(&s.join("agree"));
     assert_eq!(rows.len(), 15);
-    let mut e = coordinator::engine::Engine::new(&cfg).expect("engine");
+    let mut e = learning::engine::Engine::new(&cfg).expect("engine");
     for r in &rows {
         e.run_episode();
         assert_eq!((r[1], r[2]), (0, 0), "coordinator and counters: {r:?}");
@@ -115,7 +115,7 @@ fn a_dead_module_sends_and_gets_no_agreement_message() {
     assert_eq!(rows.len(), 20);
     // Before the death: the engine's counts; after: fewer than with every module.
     engine(&cfg, &s.join("engine"));
-    let mut e = coordinator::engine::Engine::new(&cfg).expect("engine");
+    let mut e = learning::engine::Engine::new(&cfg).expect("engine");
     for r in rows.iter().take(8) {
         e.run_episode();
         assert_eq!(r[3], e.agreement_messages, "episode {}", r[0]);

@@ -110,7 +110,7 @@ fn orphans_leave_at_once_and_nothing_is_left_after_the_coordinators_sigkill() {
     assert_nothing_left(&run_id);
     // The run's lock is stale now; the run resumes (and is stopped again) from its
     // checkpoint.
-    let done = coordinator::checkpoint::Checkpoint::load(&out.join("checkpoint.bin"))
+    let done = learning::checkpoint::Checkpoint::load(&out.join("checkpoint.bin"))
         .expect("checkpoint")
         .episodes_done;
     let stop = (done + 3).to_string();
@@ -229,7 +229,7 @@ fn a_sweep_beside_two_live_swarms_removes_a_dead_runs_files_and_nothing_of_their
         assert_nothing_left(id);
     }
     for d in [&a, &b] {
-        let ck = coordinator::checkpoint::Checkpoint::load(&d.join("checkpoint.bin"))
+        let ck = learning::checkpoint::Checkpoint::load(&d.join("checkpoint.bin"))
             .expect("checkpoint written at the stop");
         assert!(ck.episodes_done > 0);
     }
@@ -387,7 +387,7 @@ fn train_killed_at_random_moments_always_resumes_to_the_uninterrupted_run() {
         std::thread::sleep(Duration::from_millis(lcg(&mut rng) % span.max(1)));
         child.kill().expect("SIGKILL");
         let finished = child.wait().expect("reap").success();
-        let ck = coordinator::checkpoint::Checkpoint::load(&cut.join("checkpoint.bin"));
+        let ck = learning::checkpoint::Checkpoint::load(&cut.join("checkpoint.bin"));
         let done = ck.as_ref().map_or(0, |c| c.episodes_done);
         if !finished && done < 1500 {
             mid += 1;

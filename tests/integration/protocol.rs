@@ -7,12 +7,12 @@
 //! `stages.rs` and `reliability.rs`.
 
 use clap::Parser;
-use coordinator::output::RunDir;
-use coordinator::run_loop::CheckpointOptions;
 use coordinator::swarm::{OnAgentFailure, SwarmOptions};
 use integration_tests::fault::Fault;
 use integration_tests::threads::{any_endpoint_open, swarm_in_threads_with};
 use integration_tests::Scratch;
+use learning::output::RunDir;
+use learning::run_loop::CheckpointOptions;
 use shared::config::RunConfig;
 use std::path::Path;
 use std::time::Duration;
@@ -21,7 +21,7 @@ use world::server::RoundProtocol;
 #[derive(Parser)]
 struct Cli {
     #[command(flatten)]
-    run: coordinator::args::RunArgs,
+    run: learning::args::RunArgs,
 }
 
 /// The configuration `coordinator train ARGS` would run.
@@ -47,7 +47,7 @@ pub(crate) fn params(dir: &Path, name: &str) -> Vec<f64> {
 /// `coordinator train` of `cfg` into `dir`, in-process.
 pub(crate) fn engine(cfg: &RunConfig, dir: &Path) {
     let rd = RunDir::create(dir).expect("run dir");
-    coordinator::train::train_with(cfg, &rd, &CheckpointOptions::default()).expect("engine run");
+    learning::train::train_with(cfg, &rd, &CheckpointOptions::default()).expect("engine run");
 }
 
 /// The options of a run without faults: the default agent timeout (2 s), far beyond any
@@ -259,7 +259,7 @@ fn an_interrupted_run_on_threads_checkpoints_and_resumes_exactly() {
     .err()
     .expect("an interrupted run fails");
     assert!(format!("{err:#}").contains("interrupted after"), "{err:#}");
-    let ck = coordinator::checkpoint::Checkpoint::load(&dir.join("checkpoint.bin"))
+    let ck = learning::checkpoint::Checkpoint::load(&dir.join("checkpoint.bin"))
         .expect("a checkpoint at the interrupt");
     assert!((5..300).contains(&ck.episodes_done), "{}", ck.episodes_done);
     assert_eq!(

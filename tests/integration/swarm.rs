@@ -409,7 +409,7 @@ fn checkpoints_keep_an_inert_module_inert_across_a_resume() {
         &b.iter().map(String::as_str).collect::<Vec<_>>(),
     )
     .ok();
-    let ck = coordinator::checkpoint::Checkpoint::load(&s.join("cut/checkpoint.bin"))
+    let ck = learning::checkpoint::Checkpoint::load(&s.join("cut/checkpoint.bin"))
         .expect("a checkpoint while module 1 is inert");
     assert_eq!((ck.episodes_done, ck.inert.clone()), (25, vec![1]));
     run(
@@ -474,7 +474,7 @@ fn an_independent_learner_is_restarted_from_its_checkpoint_reproducibly() {
     assert_eq!(a.lines().count(), 41);
     assert_eq!(go("b", "10"), a, "the run with a restart repeats exactly");
     // The final checkpoint counts the restart (a resumed run goes on with the budget left).
-    let ck = coordinator::checkpoint::Checkpoint::load(&s.join("a/checkpoint.bin"))
+    let ck = learning::checkpoint::Checkpoint::load(&s.join("a/checkpoint.bin"))
         .expect("the final checkpoint");
     assert_eq!(ck.restarts, vec![0, 1, 0, 0]);
     // Without a checkpoint before the crash the new agent starts from the initial table:

@@ -6,9 +6,9 @@
 
 use crate::fault::{Fault, FaultyTransport, Host};
 use agent::node::{Agent, AgentOptions};
-use coordinator::output::RunDir;
-use coordinator::run_loop::Summary;
 use coordinator::swarm::{NodeEvent, NodeState, Nodes, SwarmOptions};
+use learning::output::RunDir;
+use learning::run_loop::Summary;
 use shared::config::RunConfig;
 use shared::transport::{MemoryHub, Peer, Transport};
 use std::collections::HashMap;

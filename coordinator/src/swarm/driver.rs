@@ -5,8 +5,8 @@
 use super::inbox::Heartbeats;
 use super::nodes::Nodes;
 use super::SwarmOptions;
-use crate::checkpoint::Checkpoint;
 use anyhow::{Context, Result};
+use learning::checkpoint::Checkpoint;
 use shared::config::RunConfig;
 use shared::messages::coordinator_to_agent::CoordinatorToAgent;
 use shared::messages::coordinator_to_world::CoordinatorToWorld;

@@ -16,7 +16,7 @@
 //! | `world_restart.rs` | a dead world-server: the run's processes started again from the last checkpoint |
 //! | `state.rs` | checkpoints, resuming, IGAPS stages, saving the policies |
 //! | `traffic.rs` | the learning messages of each episode (`messages.csv`) |
-//! | `run.rs` | the run: start-up, then the common run loop (`crate::run_loop`) |
+//! | `run.rs` | the run: start-up, then the common run loop (`learning::run_loop`) |
 //! | `nodes.rs` | who runs the nodes: local processes (`supervisor.rs`), threads, ... |
 //! | `network.rs` | the transport options (`--transport`, `--listen`, `--remote-modules`, ...) |
 //! | `zenoh.rs` | the run over Zenoh (`--transport zenoh`, feature `zenoh`), remote modules that join |
@@ -45,7 +45,7 @@ pub use driver::Driver;
 pub use nodes::{Launch, NodeEvent, NodeState, Nodes, ProcessNodes};
 pub use run::{run_swarm, run_swarm_on};
 
-use crate::run_loop::CheckpointOptions;
+use learning::run_loop::CheckpointOptions;
 use std::time::Duration;
 
 /// What to do when an agent process dies or falls silent.

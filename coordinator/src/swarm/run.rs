@@ -1,17 +1,17 @@
 //! A swarm run from start to end: its configuration checked, the nodes started and
 //! registered (resumed from a checkpoint, IGAPS in its stage), then the common run loop
-//! ([`crate::run_loop`]) with the driver running the episodes, and everyone stopped.
+//! ([`learning::run_loop`]) with the driver running the episodes, and everyone stopped.
 
 use super::driver::Driver;
 use super::nodes::{Launch, Nodes, ProcessNodes};
 use super::SwarmOptions;
-use crate::checkpoint::Checkpoint;
-use crate::curve::CurveMark;
-use crate::engine::EpisodeResult;
-use crate::igaps::StagePlan;
-use crate::output::RunDir;
-use crate::run_loop::{open_curve, run_loop, Episodes, Progress, Resumed, Summary};
 use anyhow::{Context, Result};
+use learning::checkpoint::Checkpoint;
+use learning::curve::CurveMark;
+use learning::engine::EpisodeResult;
+use learning::igaps::StagePlan;
+use learning::output::RunDir;
+use learning::run_loop::{open_curve, run_loop, Episodes, Progress, Resumed, Summary};
 use shared::config::{Algorithm, RunConfig};
 use shared::transport::{Peer, SwarmLayout, Transport};
 use std::time::Duration;
@@ -87,7 +87,10 @@ pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<S
         .clone()
         .unwrap_or_else(|| shared::transport::unique_run_id("swarm"));
     let layout: SwarmLayout = shared::messages::layout_for(&run_id, prep.agents, cfg);
-    dir.write(crate::watch::RUN_ID_FILE, format!("{run_id}\n").as_bytes())?;
+    dir.write(
+        learning::output::RUN_ID_FILE,
+        format!("{run_id}\n").as_bytes(),
+    )?;
     let me = std::env::current_exe()
         .map(|p| p.display().to_string())
         .unwrap_or_else(|_| "coordinator".into());

@@ -5,11 +5,11 @@
 use super::driver::Driver;
 use super::inbox::Up;
 use super::nodes::Nodes;
-use crate::checkpoint::Checkpoint;
-use crate::curve::CurveMark;
-use crate::igaps::{carried, StagePlan};
-use crate::output::RunDir;
 use anyhow::{bail, Context, Result};
+use learning::checkpoint::Checkpoint;
+use learning::curve::CurveMark;
+use learning::igaps::{carried, StagePlan};
+use learning::output::RunDir;
 use shared::config::Learning;
 use shared::messages::agent_to_coordinator::AgentToCoordinator;
 use shared::messages::coordinator_to_agent::CoordinatorToAgent;

@@ -5,8 +5,8 @@
 //! agreement the coordinator sends none. Beside them, the world's frames to the agents for
 //! their turns and, in batched rounds, how many turns were asked again.
 
-use crate::output::RunDir;
 use anyhow::Result;
+use learning::output::RunDir;
 
 pub const MESSAGES_HEADER: &str =
     "episode,coordinator_learning,agents_to_coordinator_counts,agent_to_agent,agent_to_agent_bytes,turn_frames,rechecks";

@@ -10,10 +10,10 @@ use super::driver::Driver;
 use super::inbox::WorldDied;
 use super::nodes::{NodeEvent, Nodes};
 use super::run::bring_up;
-use crate::curve::CurveMark;
-use crate::igaps::StagePlan;
-use crate::run_loop::Progress;
 use anyhow::Result;
+use learning::curve::CurveMark;
+use learning::igaps::StagePlan;
+use learning::run_loop::Progress;
 use shared::transport::{Peer, Transport};
 use std::time::{Duration, Instant};
 

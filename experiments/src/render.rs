@@ -13,11 +13,11 @@
 //! The drawing of a frame is `world::draw` (shared with the Python environment's
 //! `rgb_array`): modules are blue squares, obstacles grey; grid lines are light grey.
 
-use crate::engine::Engine;
 use crate::plot::{register_font, FAMILY};
 use agent::AnyPolicy;
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use learning::engine::Engine;
 use plotters::prelude::*;
 use shared::config::{Algorithm, BetaSchedule, RunConfig};
 use shared::policy_file::PolicyFile;

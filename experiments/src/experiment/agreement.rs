@@ -6,9 +6,9 @@
 //! episode by condition, the cost side of "as fast as the centralized implementation".
 
 use super::plan::{base, baselines_for, condition, modules_spec, Condition, Plan};
-use crate::engine::Engine;
-use crate::output::RunDir;
 use anyhow::{Context, Result};
+use learning::engine::Engine;
+use learning::output::RunDir;
 use shared::config::{AgreementShare, AgreementSpec, Algorithm, Learning, RunConfig};
 use shared::ObservationModel;
 use std::fmt::Write as _;

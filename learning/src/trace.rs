@@ -8,7 +8,7 @@
 //! and moves, and get the same rewards. The test below checks that every committed trace is
 //! still what the engine plays, so the fixtures cannot go stale; after a deliberate change
 //! of the engine's behaviour, rewrite them with
-//! `SRMR_BLESS_TRACES=1 cargo test --release -p coordinator trace::`.
+//! `SRMR_BLESS_TRACES=1 cargo test --release -p learning trace::`.
 
 use crate::engine::{Engine, EngineError, EpisodeResult, TurnRecord};
 use shared::config::{Algorithm, Execution, RunConfig};
@@ -121,7 +121,7 @@ mod tests {
                 assert!(
                     committed == *text,
                     "{} is not what the engine plays now; if the engine's behaviour changed on \
-                     purpose, rewrite it: SRMR_BLESS_TRACES=1 cargo test --release -p coordinator trace::",
+                     purpose, rewrite it: SRMR_BLESS_TRACES=1 cargo test --release -p learning trace::",
                     path.display()
                 );
             }

@@ -3,7 +3,7 @@
 //! # Stage rule (also docs/MODEL.md, "IGAPS stages")
 //!
 //! The schedule is `cfg.igaps` ([`IgapsSchedule`]); without one, the defaults of
-//! `coordinator::args` (stages of 2, 4, 6, ... modules up to the target).
+//! `learning::args` (stages of 2, 4, 6, ... modules up to the target).
 //!
 //! - **Sizes.** Stage k runs a robot of `sizes[k]` modules; the last size must be the
 //!   target robot's. With `modules = N` the stage robot is the compact rectangle of

@@ -25,7 +25,13 @@ fn main() {
     if let Some(common) = git(&["rev-parse", "--git-common-dir"]) {
         println!("cargo:rerun-if-changed={common}/refs/heads");
     }
-    for d in ["src", "../shared/src", "../agent/src", "../world/src"] {
+    for d in [
+        "src",
+        "../shared/src",
+        "../agent/src",
+        "../world/src",
+        "../learning/src",
+    ] {
         println!("cargo:rerun-if-changed={d}");
     }
 }

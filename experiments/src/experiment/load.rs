@@ -14,7 +14,7 @@ pub fn load_plan(plan: &Plan, out: &std::path::Path) -> Result<Vec<Vec<RunOutcom
         let mut v = Vec::with_capacity(runs);
         for r in 0..runs {
             let dir = out.join(&c.key).join(format!("run-{r:02}"));
-            let rows = crate::output::read_curve(&dir.join("curve.csv"))?;
+            let rows = learning::output::read_curve(&dir.join("curve.csv"))?;
             let cfg = RunConfig::load(&dir.join("run.toml"))
                 .with_context(|| format!("{}: run.toml", dir.display()))?;
             if rows.len() != cfg.episodes as usize || (!c.baseline && cfg.episodes != plan.episodes)

@@ -70,8 +70,8 @@ pub use plan::{
 pub use pool::{execute, execute_plan, run_seed, RunOutcome};
 pub use report::report;
 
-use crate::output::RunDir;
 use anyhow::{bail, Context, Result};
+use learning::output::RunDir;
 use shared::config::Algorithm;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -124,8 +124,8 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
     }
     if let (Some(e), false) = (args.execution, args.name == ExperimentName::Async) {
         let exec = match e {
-            crate::args::ExecutionArg::Sync => shared::config::Execution::Sync,
-            crate::args::ExecutionArg::Async => shared::config::Execution::Async,
+            learning::args::ExecutionArg::Sync => shared::config::Execution::Sync,
+            learning::args::ExecutionArg::Async => shared::config::Execution::Async,
         };
         for c in plan.conditions.iter_mut().chain(plan.baselines.iter_mut()) {
             c.cfg.execution = exec;
@@ -142,7 +142,7 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         conditions = plan.conditions.len(),
         "starting"
     );
-    let _lock = crate::run_lock::claim_experiment(&out, args.force, args.replot)?;
+    let _lock = learning::run_lock::claim_experiment(&out, args.force, args.replot)?;
     if args.replot {
         let results = load_plan(&plan, &out)?;
         let text = report(&plan, &results, &out)?;
@@ -193,8 +193,8 @@ mod tests {
     use super::plan::{base, modules_spec};
     use super::report::test_pairs;
     use super::*;
-    use crate::output::mean_reward;
-    use crate::train::run_engine;
+    use learning::output::mean_reward;
+    use learning::train::run_engine;
     use shared::config::RunConfig;
     use shared::ObservationModel;
 
@@ -221,7 +221,7 @@ mod tests {
         }
         // Every condition builds its engine and runs.
         for c in &p.conditions {
-            let mut e = crate::engine::Engine::new(&c.cfg).expect("engine");
+            let mut e = learning::engine::Engine::new(&c.cfg).expect("engine");
             let r = e.run_episode();
             assert_eq!(r.modules, c.modules, "{}", c.key);
         }

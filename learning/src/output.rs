@@ -6,6 +6,10 @@ use anyhow::{Context, Result};
 use shared::policy_file::write_atomic;
 use std::path::{Path, PathBuf};
 
+/// The file in a swarm's run directory that names its iceoryx2 namespace (`coordinator
+/// watch` reads it).
+pub const RUN_ID_FILE: &str = "run-id";
+
 /// The files of a run directory.
 pub struct RunDir {
     pub dir: PathBuf,

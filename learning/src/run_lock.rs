@@ -38,7 +38,7 @@ pub const RUN_FILES: &[&str] = &[
     "policy.bin",
     "timings.csv",
     "stages.csv",
-    crate::watch::RUN_ID_FILE,
+    crate::output::RUN_ID_FILE,
     "policies",
     "logs",
 ];

@@ -2,12 +2,12 @@
 //! written as it ends, with one progress bar.
 
 use super::plan::{Condition, Plan};
-use crate::engine::{Engine, EpisodeResult};
-use crate::igaps::{stages_csv, StageRecord};
 use crate::optimum::{detect, Verdict};
-use crate::output::{curve_csv, RunDir};
-use crate::train::{progress_bar, run_engine};
 use anyhow::{Context, Result};
+use learning::engine::{Engine, EpisodeResult};
+use learning::igaps::{stages_csv, StageRecord};
+use learning::output::{curve_csv, RunDir};
+use learning::train::{progress_bar, run_engine};
 use shared::config::{Algorithm, RunConfig};
 use shared::rng::{self, RngCore, Stream};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -62,7 +62,7 @@ pub fn execute_carried(cfg: &RunConfig, mut tick: impl FnMut()) -> Result<Execut
     if cfg.algorithm == Algorithm::Igaps {
         let target = world::format::initial_lattice(&cfg.robot)?.module_count() as u32;
         let mut carried: Carried = None;
-        let r = crate::igaps::run_igaps_from(cfg, None, |engine, rows| {
+        let r = learning::igaps::run_igaps_from(cfg, None, |engine, rows| {
             if carried.is_none() && engine.modules() == target {
                 let e = engine.episode.saturating_sub(1);
                 carried = Some((engine.policy_of(0).clone(), engine.beta_at(e)));
@@ -234,7 +234,7 @@ fn run_task(
         dir.write("curve.csv", curve_csv(&rows).as_bytes())?;
         dir.write("run.toml", cfg.to_toml().as_bytes())?;
     } else {
-        crate::train::write_outputs(&dir, &cfg, &engine, &rows, seconds)?;
+        learning::train::write_outputs(&dir, &cfg, &engine, &rows, seconds)?;
     }
     if let Some(st) = &stages {
         dir.write("stages.csv", stages_csv(st).as_bytes())?;

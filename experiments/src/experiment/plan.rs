@@ -132,7 +132,7 @@ pub fn schedule_name(b: &BetaSchedule) -> String {
 /// or after 10 % of the run's episodes, whichever comes first. See docs/RESULTS.md.
 pub fn experiment_igaps(target: u32, episodes: u32) -> IgapsSchedule {
     let sizes = if target <= 10 {
-        crate::args::default_stage_sizes(target)
+        learning::args::default_stage_sizes(target)
     } else {
         let mut v: Vec<u32> = std::iter::successors(Some(2u32), |s| Some(s * 2))
             .take_while(|&s| s < target)
@@ -145,7 +145,7 @@ pub fn experiment_igaps(target: u32, episodes: u32) -> IgapsSchedule {
 }
 
 /// A run configuration of the experiments: the algorithm's defaults (LLGAPS: its feature
-/// set's, with the set's learning rate; `crate::args::default_alpha`).
+/// set's, with the set's learning rate; `learning::args::default_alpha`).
 pub fn base(
     algorithm: Algorithm,
     robot: RobotSpec,
@@ -164,7 +164,7 @@ pub fn base(
             agent::features::default_for(observation, shared::ActionSet::Standard).to_string(),
         );
     }
-    c.alpha = crate::args::default_alpha(&c);
+    c.alpha = learning::args::default_alpha(&c);
     c
 }
 
@@ -172,7 +172,7 @@ pub fn base(
 fn llgaps_with(features: &str, robot: RobotSpec, episodes: u32) -> RunConfig {
     let mut c = base(Algorithm::Llgaps, robot, ObservationModel::Moore2, episodes);
     c.features = Some(features.to_string());
-    c.alpha = crate::args::default_alpha(&c);
+    c.alpha = learning::args::default_alpha(&c);
     c
 }
 
@@ -299,7 +299,7 @@ pub fn igaps_variants(n: u32, episodes: u32) -> Vec<(&'static str, &'static str,
         (
             "train",
             "IGAPS with train's default stage rule",
-            crate::args::default_igaps(episodes, d.sizes.clone()),
+            learning::args::default_igaps(episodes, d.sizes.clone()),
         ),
     ]
 }
@@ -505,7 +505,7 @@ pub fn plan(
                     ));
                     v.actions = shared::ActionSet::Async11;
                     v.features = Some("vonneumann-220".into());
-                    v.alpha = crate::args::default_alpha(&v);
+                    v.alpha = learning::args::default_alpha(&v);
                     conditions.push(condition(
                         format!("vn220-{tag}-{n}"),
                         &format!("LLGAPS 220 (vN, 11 actions), {tag}"),
