@@ -8,9 +8,9 @@ use super::pool::RunOutcome;
 use super::resample::{fisher_exact, holm};
 use super::stats;
 use super::survival::{kaplan_meier, log_rank};
-use crate::output::RunDir;
 use crate::plot::{errorbar_plot, errorbar_plot_named, reward_plot, Band, ErrorSeries, HLine};
 use anyhow::Result;
+use learning::output::RunDir;
 use plotters::prelude::SeriesLabelPosition;
 use std::fmt::Write as _;
 

@@ -104,7 +104,7 @@ pub const REFERENCE: &str = "reference gait";
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::engine::Engine;
+    use learning::engine::Engine;
 
     fn mean_reward(c: &shared::config::RunConfig, episodes: u32) -> f64 {
         let mut e = Engine::new(c).expect("engine");

@@ -18,7 +18,7 @@
 
 use crate::output::RunDir;
 use anyhow::{bail, Context, Result};
-use shared::transport::sweep::ProcessStamp;
+use shared::transport::stamp::ProcessStamp;
 use std::io::{Read, Seek, Write};
 use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
@@ -38,7 +38,7 @@ pub const RUN_FILES: &[&str] = &[
     "policy.bin",
     "timings.csv",
     "stages.csv",
-    crate::watch::RUN_ID_FILE,
+    crate::output::RUN_ID_FILE,
     "policies",
     "logs",
 ];
