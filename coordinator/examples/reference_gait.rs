@@ -7,6 +7,7 @@
 //! cargo run --release -p coordinator --example reference_gait -- search \
 //!     --modules 70 --seeds 8 --episodes 2 --sweeps 4 --start hand-coded
 //! cargo run --release -p coordinator --example reference_gait -- save --modules 70 --out FILE.bin
+//! cargo run --release -p coordinator --example reference_gait -- greedy --policy policy.bin
 //! ```
 //!
 //! `measure` plays every candidate (the hand-coded policy, the two-lane tread, the
@@ -19,7 +20,10 @@
 //! (every observation's action in turn, keeping a change when the mean reward over the
 //! search seeds, which are `1_000_000 + s` and never measured, rises); it prints the table
 //! found (entries the local rules never allow written as `NOP`). `save` writes the
-//! reference gait of `--modules N` as a policy file for `coordinator render`.
+//! reference gait of `--modules N` as a policy file for `coordinator render`. `greedy`
+//! prints the deterministic table of a learned policy file (a Moore-2 table or LLGAPS
+//! policy): each observation's most probable action (the lowest index among equals), the
+//! entries the local rules never allow written as `NOP`, for `measure --table`.
 
 use anyhow::{bail, Context, Result};
 use shared::{Action, ActionSet, ObservationModel};
@@ -145,6 +149,8 @@ struct Opts {
     /// Tables found by `search` (files of 256 comma-separated action indices), measured
     /// beside the designed policies, or the start of a search.
     tables: Vec<PathBuf>,
+    /// A learned policy file (`greedy`).
+    policy: Option<PathBuf>,
 }
 
 fn parse(args: &[String]) -> Result<Opts> {
@@ -157,6 +163,7 @@ fn parse(args: &[String]) -> Result<Opts> {
         sweeps: 2,
         start: "hand-coded".into(),
         tables: Vec::new(),
+        policy: None,
     };
     let mut it = args.iter();
     while let Some(a) = it.next() {
@@ -179,6 +186,7 @@ fn parse(args: &[String]) -> Result<Opts> {
             "--sweeps" => o.sweeps = val()?.parse().context("--sweeps")?,
             "--start" => o.start = val()?.to_string(),
             "--table" => o.tables.push(PathBuf::from(val()?)),
+            "--policy" => o.policy = Some(PathBuf::from(val()?)),
             other => bail!("unknown option {other:?}"),
         }
     }
@@ -302,6 +310,31 @@ fn save(o: &Opts) -> Result<()> {
     .with_context(|| format!("save {}", path.display()))
 }
 
+fn greedy(o: &Opts) -> Result<()> {
+    let path = o.policy.as_ref().context("greedy needs --policy FILE")?;
+    let name = path.display().to_string();
+    let f = shared::policy_file::PolicyFile::load(path).with_context(|| format!("load {name}"))?;
+    f.expect_shape(ObservationModel::Moore2, Action::COUNT as u16, &name)?;
+    let p = agent::AnyPolicy::from_file(&f, &name)?;
+    let mut prefs = vec![0.0; Action::COUNT];
+    let mut table: Vec<u8> = (0..256u32)
+        .map(|obs| {
+            p.as_dyn().preferences(obs, &mut prefs);
+            let mut best = 0;
+            for (a, &v) in prefs.iter().enumerate() {
+                if v > prefs[best] {
+                    best = a;
+                }
+            }
+            best as u8
+        })
+        .collect();
+    canonical(&mut table);
+    let text: Vec<String> = table.iter().map(u8::to_string).collect();
+    println!("{}", text.join(","));
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let Some(cmd) = args.first() else {
@@ -312,6 +345,7 @@ fn main() -> Result<()> {
         "measure" => measure(&o),
         "search" => search(&o),
         "save" => save(&o),
+        "greedy" => greedy(&o),
         other => bail!("unknown command {other:?}"),
     }
 }
