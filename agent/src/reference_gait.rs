@@ -9,6 +9,10 @@
 //!   so the bottom is a lane as good as the top. This rule plays the hand-coded rules and,
 //!   where none applies, their mirror image (North and South exchanged): modules run East
 //!   along the top and along the bottom and roll over the front corners.
+//! - **Learned tables** (in [`SEARCHED`], `learned-N`, at 6, 10, 20, 35 and 70 modules):
+//!   the most probable action of each observation under a policy that GAPS with a reward
+//!   baseline learned at that size (`coordinator experiment remedies`); the fastest
+//!   candidates at 10 modules and above.
 //! - **Searched tables** ([`SEARCHED`], at 6, 20, 70 and 200 modules): the tables found by a coordinate ascent over
 //!   the 256 entries (`coordinator/examples/reference_gait.rs`, `search`), each at one
 //!   robot size, on search seeds that are never used to measure. A search changes one
@@ -296,6 +300,26 @@ mod tests {
             (
                 "searched-200",
                 include_str!("../../docs/results/reference-gait/tables/searched-200.txt"),
+            ),
+            (
+                "learned-6",
+                include_str!("../../docs/results/reference-gait/tables/learned-6.txt"),
+            ),
+            (
+                "learned-10",
+                include_str!("../../docs/results/reference-gait/tables/learned-10.txt"),
+            ),
+            (
+                "learned-20",
+                include_str!("../../docs/results/reference-gait/tables/learned-20.txt"),
+            ),
+            (
+                "learned-35",
+                include_str!("../../docs/results/reference-gait/tables/learned-35.txt"),
+            ),
+            (
+                "learned-70",
+                include_str!("../../docs/results/reference-gait/tables/learned-70.txt"),
             ),
         ];
         assert_eq!(files.len(), SEARCHED.len());

@@ -1,10 +1,11 @@
-// The searched tables of the reference gait (agent/src/reference_gait.rs): the tables in
+// The searched and learned tables of the reference gait (agent/src/reference_gait.rs): the tables in
 // docs/results/reference-gait/tables/ (a unit test holds them equal), as found by
 // `coordinator/examples/reference_gait.rs search` (the command of each; its log beside
 // the table), and which candidate is the reference at each measured size
 // (docs/results/reference-gait/summary.csv: the highest mean reward there).
 
-/// The searched tables.
+/// The searched tables, and the learned ones (the most probable action of each
+/// observation under a policy GAPS learned with a reward baseline).
 pub const SEARCHED: &[Searched] = &[
     Searched {
         name: "searched-6",
@@ -30,12 +31,44 @@ pub const SEARCHED: &[Searched] = &[
         command: "reference_gait search --modules 200 --seeds 6 --episodes 1 --sweeps 4 --start table --table first-70.txt (first-70.txt as for searched-70)",
         table: [8,7,8,2,3,8,0,3,8,7,8,2,1,7,0,8,3,1,3,5,8,7,5,8,2,5,2,7,1,8,0,5,8,7,8,2,3,3,8,8,8,1,8,7,1,7,8,8,3,3,3,3,8,8,0,8,2,2,2,2,8,7,8,8,5,1,8,5,5,8,8,8,8,1,5,8,5,8,8,8,3,8,3,3,7,8,0,8,2,1,2,8,1,8,8,8,4,4,4,2,1,8,8,8,4,1,7,2,8,4,0,8,3,8,3,8,8,8,8,8,2,8,2,2,8,8,0,8,8,1,8,2,1,8,0,8,8,8,8,2,4,8,4,4,3,1,5,8,1,6,0,8,8,1,2,2,5,8,8,8,8,8,8,8,8,8,3,3,8,1,8,2,1,4,0,8,6,8,3,2,1,8,6,8,2,1,2,8,1,8,8,8,0,1,0,2,0,3,8,8,0,8,5,8,1,8,8,8,3,8,3,8,1,8,8,8,2,8,2,2,8,8,8,8,4,4,4,2,8,8,8,8,4,4,4,2,8,8,8,8,3,3,0,3,8,8,8,8,2,2,2,2,1,8,8,8],
     },
+    Searched {
+        name: "learned-6",
+        modules: 6,
+        command: "reference_gait greedy --policy learned-6.policy.bin (run 05 of gaps-baseline-6, experiment remedies at 444c101: GAPS with a reward baseline; chosen of 8 runs, learned-selection.csv)",
+        table: [8,1,8,2,1,8,3,3,8,8,8,8,1,8,8,8,3,8,8,8,8,7,8,8,2,5,8,7,1,8,8,8,8,8,8,8,8,8,0,8,8,8,8,8,8,8,0,8,3,8,8,8,8,8,8,8,2,7,8,8,1,8,8,8,8,1,8,8,8,5,8,8,8,8,8,8,1,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,4,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,3,8,8,8,7,8,8,8,2,8,8,8,8,8,0,8,8,1,8,2,8,8,0,8,8,8,8,8,8,8,0,8,8,8,8,8,8,8,0,8,8,8,8,8,8,8,0,8,8,8,8,8,8,8,0,8,8,8,8,8,8,8,0,8,8,3,8,8,8,8,0,8,8,8,8,8,8,8,0,8,0,1,0,2,3,8,0,8,0,8,0,8,8,8,0,8,8,8,0,8,8,8,8,8,2,8,0,8,8,8,0,8,8,1,0,2,8,8,8,8,0,8,0,8,8,8,0,8,8,8,0,8,0,8,0,8,2,8,0,8,0,8,0,8],
+    },
+    Searched {
+        name: "learned-10",
+        modules: 10,
+        command: "reference_gait greedy --policy learned-10.policy.bin (run 03 of gaps-baseline-10, experiment remedies at 444c101: GAPS with a reward baseline; chosen of 8 runs, learned-selection.csv)",
+        table: [8,1,8,2,1,8,3,8,8,8,8,2,1,8,8,8,3,7,8,5,8,8,8,8,2,8,2,8,8,8,8,8,8,1,8,7,3,8,0,8,8,8,8,8,4,8,8,8,3,8,8,2,8,8,8,8,2,8,8,8,8,6,8,8,8,8,7,8,7,8,7,8,5,8,8,8,8,8,4,8,8,3,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,3,4,8,8,4,4,8,8,8,3,3,8,2,8,8,8,8,2,8,8,8,8,8,8,8,8,1,8,2,1,8,0,8,8,1,8,8,1,8,0,8,8,6,8,8,1,8,8,8,8,8,8,2,8,8,8,8,8,6,8,8,8,8,0,8,8,8,8,8,8,8,0,8,3,8,8,8,8,8,6,8,8,8,8,8,1,8,8,8,8,1,0,2,5,8,8,8,8,8,0,2,4,8,8,8,8,8,3,3,8,8,8,8,8,2,8,8,8,8,8,8,8,8,8,2,0,8,8,8,4,8,0,8,8,8,8,8,8,8,8,8,0,8,8,8,2,8,8,2,1,8,8,8],
+    },
+    Searched {
+        name: "learned-20",
+        modules: 20,
+        command: "reference_gait greedy --policy learned-20.policy.bin (run 03 of gaps-baseline-20, experiment remedies at 444c101: GAPS with a reward baseline; chosen of 8 runs, learned-selection.csv)",
+        table: [8,1,8,2,3,8,3,8,8,8,8,8,1,8,8,8,3,8,8,8,8,8,8,8,2,8,2,7,1,8,8,8,8,7,8,8,8,8,8,8,8,8,8,8,4,7,4,8,3,6,3,7,8,8,8,8,2,1,8,2,8,6,8,8,8,8,7,8,8,8,8,8,5,5,8,8,5,5,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,4,8,7,8,4,8,8,8,4,8,4,8,4,8,8,8,3,8,3,8,8,8,0,8,2,8,8,2,8,8,8,8,8,1,8,2,1,8,0,8,8,8,8,2,4,6,8,8,8,8,8,8,8,8,8,8,2,8,2,8,8,6,8,8,8,6,8,6,8,8,8,8,8,8,8,8,8,8,8,6,8,8,6,8,8,8,8,8,8,8,2,8,8,8,8,8,0,1,0,2,8,8,0,8,8,8,8,2,5,8,8,8,0,8,8,8,8,8,8,8,2,8,8,2,8,8,8,8,8,8,8,2,8,8,8,8,4,8,8,8,4,8,8,8,8,8,8,2,8,8,8,8,2,2,8,2,1,8,8,8],
+    },
+    Searched {
+        name: "learned-35",
+        modules: 35,
+        command: "reference_gait greedy --policy learned-35.policy.bin (run 05 of gaps-baseline-35, experiment remedies at 444c101: GAPS with a reward baseline; chosen of 8 runs, learned-selection.csv)",
+        table: [8,1,8,2,3,8,3,8,8,8,8,2,1,8,8,8,3,8,8,8,8,8,8,7,2,8,2,2,1,7,8,8,8,8,8,8,8,8,8,8,8,8,8,7,4,4,8,8,3,8,3,8,1,8,6,8,2,8,2,2,8,8,8,8,8,1,7,2,8,8,5,8,5,8,7,8,8,8,8,8,8,3,8,8,8,8,8,8,8,8,2,8,7,8,8,8,8,8,8,8,7,8,8,8,4,1,8,8,1,8,8,8,3,8,8,2,8,8,8,8,2,8,8,2,8,8,8,8,8,1,8,2,3,8,0,8,8,1,8,2,8,8,8,8,3,8,8,8,8,8,0,8,8,8,8,2,8,8,8,8,8,8,8,2,3,8,8,8,8,8,8,2,8,8,8,8,8,8,8,8,8,8,8,8,8,2,8,2,8,8,8,8,8,1,0,2,8,8,8,8,5,1,8,2,8,8,8,8,3,8,3,8,8,8,8,8,8,2,8,2,8,8,8,8,8,8,8,2,8,8,0,8,4,8,8,2,8,8,8,8,8,8,8,2,8,8,8,8,2,2,2,2,8,8,8,8],
+    },
+    Searched {
+        name: "learned-70",
+        modules: 70,
+        command: "reference_gait greedy --policy learned-70.policy.bin (run 01 of gaps-baseline-70, experiment remedies at 444c101: GAPS with a reward baseline; chosen of 8 runs, learned-selection.csv)",
+        table: [8,1,8,2,3,8,3,3,8,1,8,2,1,8,0,8,3,8,3,8,8,8,8,8,2,1,2,2,8,8,8,8,8,1,8,8,3,8,3,8,8,8,8,2,4,7,8,8,3,8,3,8,8,8,8,8,2,8,2,2,8,8,8,8,7,1,7,2,3,8,3,8,5,1,8,8,8,8,0,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,8,4,1,8,8,8,8,8,3,4,8,8,2,4,8,4,8,3,8,3,8,8,8,8,8,2,1,2,2,1,8,8,8,8,1,8,2,1,8,3,3,8,1,8,2,1,8,8,8,8,8,3,8,8,8,0,8,8,1,2,2,8,8,8,8,8,1,8,2,8,8,8,3,8,8,8,2,8,8,8,4,8,8,8,3,1,8,8,8,2,8,8,2,8,8,8,8,0,1,0,2,8,8,0,3,0,1,0,2,8,8,8,8,3,8,8,2,8,8,8,8,8,2,2,2,8,8,8,8,8,1,8,2,8,3,3,3,8,1,8,2,1,8,8,8,3,1,8,2,8,8,8,8,2,2,2,2,1,8,8,8],
+    },
 ];
 
 /// The reference at each measured size: the candidate with the highest mean reward there.
 pub const REFERENCE_BY_SIZE: &[(u32, &str)] = &[
-    (6, "searched-6"),
-    (20, "searched-20"),
-    (70, "searched-200"),
-    (200, "searched-200"),
+    (6, "learned-10"),
+    (10, "learned-10"),
+    (20, "learned-20"),
+    (35, "learned-35"),
+    (70, "learned-70"),
+    (200, "learned-70"),
 ];

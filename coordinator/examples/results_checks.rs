@@ -22,7 +22,9 @@
 //! - `agreement-tost.csv`: two one-sided tests (TOST) of agreement (experience, K = 64)
 //!   against pooled learning at 6 modules;
 //! - `remedies-shares.csv` (when `remedies/` is there): every condition of the remedies
-//!   experiment as a share of the reference gait on its robot, with a 95 % interval, its
+//!   experiment as a share of the reference gait on its robot (the fastest candidate of
+//!   `reference-gait/summary.csv` at that size; `reference_in_run` is the reference gait
+//!   the experiment itself ran, at its commit), with a 95 % interval, its
 //!   Welch test against GAPS (the robot's reward) and the smallest difference of final
 //!   reward that test detects with 80 % power; IGAPS's Kaplan-Meier median time to the
 //!   level counted from the run's start and from its last stage's start.
@@ -461,17 +463,31 @@ fn remedies(root: &Path, out: &mut Out) -> Result<()> {
     let dir = root.join("remedies");
     let runs = read_csv(&dir.join("runs.csv"))?;
     let base = read_csv(&dir.join("baselines.csv"))?;
+    let gaits = read_csv(&root.join("reference-gait").join("summary.csv"))?;
+    let fastest = |n: u32| -> Result<(String, f64)> {
+        let mut best: Option<(String, f64)> = None;
+        for r in &gaits {
+            if r.get("modules")? == n.to_string() {
+                let m = r.f64("mean")?;
+                if best.as_ref().is_none_or(|b| m > b.1) {
+                    best = Some((r.get("policy")?.to_string(), m));
+                }
+            }
+        }
+        best.with_context(|| format!("reference-gait/summary.csv: no policy at {n} modules"))
+    };
     let z = |q: f64| Normal::new(0.0, 1.0).map_or(f64::NAN, |n| n.inverse_cdf(q));
     let (z975, z80) = (z(0.975), z(0.8));
     let mut t = String::from(
-        "condition,label,modules,runs,final_mean,final_se,reference,share,share_lo,share_hi,diff_vs_gaps,p_vs_gaps,mdd80_vs_gaps,km_median_from_start,km_median_from_last_stage,mean_last_stage_start\n",
+        "condition,label,modules,runs,final_mean,final_se,reference_policy,reference,reference_in_run,share,share_lo,share_hi,diff_vs_gaps,p_vs_gaps,mdd80_vs_gaps,km_median_from_start,km_median_from_last_stage,mean_last_stage_start\n",
     );
     let finals =
         |rows: &[Row]| -> Result<Vec<f64>> { rows.iter().map(|r| r.f64("final_level")).collect() };
     let conds = by_condition(&runs)?;
     for (c, g, rows) in &conds {
         let n: u32 = rows[0].get("modules")?.parse().context("modules")?;
-        let reference = base
+        let (reference_policy, reference) = fastest(n)?;
+        let in_run = base
             .iter()
             .find(|b| {
                 b.get("group").ok() == Some(g.as_str())
@@ -504,7 +520,7 @@ fn remedies(root: &Path, out: &mut Out) -> Result<()> {
         let label = rows[0].get("label")?;
         let _ = writeln!(
             t,
-            "{c},\"{label}\",{n},{},{m:.4},{se:.4},{reference:.4},{:.4},{:.4},{:.4},{d:.4},{p:.3e},{:.4},{},{},{:.0}",
+            "{c},\"{label}\",{n},{},{m:.4},{se:.4},{reference_policy},{reference:.4},{in_run:.4},{:.4},{:.4},{:.4},{d:.4},{p:.3e},{:.4},{},{},{:.0}",
             f.len(),
             m / reference,
             (m - z975 * se) / reference,
