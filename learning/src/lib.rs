@@ -17,6 +17,7 @@ pub mod curve;
 pub mod engine;
 pub mod igaps;
 pub mod output;
+pub mod reward;
 pub mod run_lock;
 pub mod run_loop;
 pub mod trace;
