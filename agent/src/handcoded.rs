@@ -48,7 +48,7 @@ pub fn policy(observation: ObservationModel) -> FixedPolicy {
 /// The hand-coded policy as a run's learner: a fixed policy, it does not learn.
 pub struct Handcoded;
 
-impl crate::learners::LearnerKind for Handcoded {
+impl crate::learners::kind::LearnerKind for Handcoded {
     fn label(&self) -> &'static str {
         "hand-coded"
     }
@@ -56,9 +56,9 @@ impl crate::learners::LearnerKind for Handcoded {
     fn initial_policy(
         &self,
         cfg: &shared::config::RunConfig,
-    ) -> Result<crate::AnyPolicy, crate::init::InitError> {
+    ) -> Result<crate::AnyPolicy, crate::learners::kind::InitError> {
         if cfg.observation == ObservationModel::VonNeumann {
-            return Err(crate::init::InitError::HandcodedNeedsMoore);
+            return Err(crate::learners::kind::InitError::HandcodedNeedsMoore);
         }
         Ok(crate::AnyPolicy::Fixed(policy(cfg.observation)))
     }

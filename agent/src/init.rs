@@ -3,29 +3,7 @@
 use crate::AnyPolicy;
 use shared::config::RunConfig;
 
-#[derive(Debug, thiserror::Error)]
-pub enum InitError {
-    #[error("field `features`: unknown feature set {0:?} (known: {known})", known = crate::features::NAMES.join(", "))]
-    UnknownFeatures(String),
-    #[error("field `features`: feature set {set:?} is for {set_obs} observations, the run uses {run_obs}")]
-    FeatureMismatch {
-        set: String,
-        set_obs: &'static str,
-        run_obs: &'static str,
-    },
-    #[error("field `features`: feature set {set:?} has {set_actions} actions, the run's action set has {run_actions}")]
-    ActionMismatch {
-        set: String,
-        set_actions: usize,
-        run_actions: usize,
-    },
-    #[error("field `observation`: the hand-coded policy needs Moore observations")]
-    HandcodedNeedsMoore,
-    #[error("field `{field}`: the reference gait is a table of the 256 Moore-2 observations and the nine standard actions")]
-    ReferenceNeedsMoore2 { field: &'static str },
-    #[error("field `robot`: the reference gait needs the robot's size (a rectangle's `modules` or a lattice)")]
-    ReferenceNeedsSize,
-}
+pub use crate::learners::kind::InitError;
 
 /// The policy every module starts from under `cfg` (theta = 0, or a fixed policy's
 /// table): its learner's ([`crate::learners`]).

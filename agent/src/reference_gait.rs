@@ -146,7 +146,7 @@ pub fn policy(n: u32) -> FixedPolicy {
 /// [`for_modules`] at the run's robot size, a fixed policy that does not learn.
 pub struct Reference;
 
-impl crate::learners::LearnerKind for Reference {
+impl crate::learners::kind::LearnerKind for Reference {
     fn label(&self) -> &'static str {
         "reference gait"
     }
@@ -154,8 +154,8 @@ impl crate::learners::LearnerKind for Reference {
     fn initial_policy(
         &self,
         cfg: &shared::config::RunConfig,
-    ) -> Result<crate::AnyPolicy, crate::init::InitError> {
-        use crate::init::InitError;
+    ) -> Result<crate::AnyPolicy, crate::learners::kind::InitError> {
+        use crate::learners::kind::InitError;
         if cfg.observation != ObservationModel::Moore2 {
             return Err(InitError::ReferenceNeedsMoore2 {
                 field: "observation",
@@ -164,7 +164,7 @@ impl crate::learners::LearnerKind for Reference {
         if cfg.actions.count() != Action::COUNT {
             return Err(InitError::ReferenceNeedsMoore2 { field: "actions" });
         }
-        let n = crate::learners::robot_modules(cfg).ok_or(InitError::ReferenceNeedsSize)?;
+        let n = crate::learners::kind::robot_modules(cfg).ok_or(InitError::ReferenceNeedsSize)?;
         Ok(crate::AnyPolicy::Fixed(policy(n)))
     }
 }

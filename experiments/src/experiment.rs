@@ -51,6 +51,7 @@
 pub mod agreement;
 pub mod analysis;
 pub mod args;
+pub mod catalog;
 pub mod load;
 pub mod plan;
 pub mod pool;
@@ -63,10 +64,10 @@ pub mod survival;
 
 pub use analysis::{analyze, band, Analysis, ConditionSummary, Reference};
 pub use args::{Defaults, ExperimentArgs, ExperimentName};
+pub use catalog::plan;
 pub use load::load_plan;
 pub use plan::{
-    experiment_igaps, plan, Condition, Plan, PlanOptions, BASELINE_EPISODES, HANDCODED, RANDOM,
-    TERRAINS,
+    experiment_igaps, Condition, Plan, PlanOptions, BASELINE_EPISODES, HANDCODED, RANDOM, TERRAINS,
 };
 pub use pool::{execute, execute_plan, run_seed, RunOutcome};
 pub use report::report;

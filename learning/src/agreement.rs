@@ -4,23 +4,29 @@
 //! learner from its own estimates. The swarm's agents run the same sessions over the
 //! transport, so a synchronous swarm run equals the engine's bit for bit.
 
-use crate::engine::Engine;
 use agent::agreement::agree_all;
+use agent::Learner;
+use shared::config::AgreementSpec;
+use world::episode::EpisodeCore;
 
 /// The agreement and the updates of the episode just played; returns the messages the
 /// modules sent each other.
-pub(crate) fn update(e: &mut Engine) -> u64 {
-    let spec = e.cfg.agreement_spec();
-    let contacts: Vec<(u32, i64, Vec<u32>)> = world::contact::contacts(e.core())
+pub(crate) fn update(
+    spec: AgreementSpec,
+    episode: u32,
+    core: &EpisodeCore,
+    learners: &mut [Learner],
+) -> u64 {
+    let contacts: Vec<(u32, i64, Vec<u32>)> = world::contact::contacts(core)
         .into_iter()
         .map(|c| (c.module, c.displacement, c.neighbours))
         .collect();
-    let own: Vec<agent::SparseCounts> = e.learners.iter().map(|l| l.episode_counts()).collect();
-    let sessions = agree_all(spec, e.episode, &contacts, |id| own[id as usize].clone());
+    let own: Vec<agent::SparseCounts> = learners.iter().map(|l| l.episode_counts()).collect();
+    let sessions = agree_all(spec, episode, &contacts, |id| own[id as usize].clone());
     let mut sent = 0;
     for s in &sessions {
         let id = s.me() as usize;
-        s.update(&mut e.learners[id], &own[id]);
+        s.update(&mut learners[id], &own[id]);
         sent += s.sent;
     }
     sent

@@ -342,6 +342,29 @@ pub fn unzip_rows(curve: &[Row]) -> (Vec<EpisodeResult>, Vec<String>) {
         .unzip()
 }
 
+/// Puts a checkpoint's state into a fresh engine of the same run.
+pub fn restore_engine(
+    engine: &mut crate::engine::Engine,
+    ck: &Checkpoint,
+    path: &str,
+) -> anyhow::Result<()> {
+    if ck.policies.len() != engine.learners.len() {
+        anyhow::bail!(
+            "{path}: {} policies in the checkpoint, the run has {} learners",
+            ck.policies.len(),
+            engine.learners.len()
+        );
+    }
+    for (i, (l, bytes)) in engine.learners.iter_mut().zip(&ck.policies).enumerate() {
+        l.restore_policy(bytes, &format!("{path}: policy {i}"))?;
+    }
+    engine
+        .set_rng_states(&ck.module_rngs, &ck.world_rng)
+        .map_err(|e| anyhow::anyhow!("{path}: {e}"))?;
+    engine.episode = ck.episodes_done;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

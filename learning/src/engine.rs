@@ -291,7 +291,12 @@ impl Engine {
     /// from its own estimates after the agreement rounds with its face neighbours.
     fn update(&mut self, reward: f64) {
         if self.cfg.learning == Learning::Agreement {
-            self.agreement_messages = crate::agreement::update(self);
+            self.agreement_messages = crate::agreement::update(
+                self.cfg.agreement_spec(),
+                self.episode,
+                &self.core,
+                &mut self.learners,
+            );
             self.agreement_messages_total += self.agreement_messages;
             return;
         }

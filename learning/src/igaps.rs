@@ -621,7 +621,7 @@ pub fn resume_engine(
         .state_stage();
     ck.expect_run(&cfg.to_toml(), plan.size(k), path)?;
     let mut engine = stage_engine(&plan, k, None, start)?;
-    crate::train::restore_engine(&mut engine, ck, path)?;
+    crate::checkpoint::restore_engine(&mut engine, ck, path)?;
     Ok(Resume { rows, engine })
 }
 

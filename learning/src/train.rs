@@ -1,6 +1,7 @@
 //! `coordinator train`: a learning run with the in-process engine, through the one run
 //! loop ([`crate::run_loop`]); IGAPS runs its stages there too.
 
+pub use crate::checkpoint::restore_engine;
 use crate::checkpoint::Checkpoint;
 use crate::curve::CurveMark;
 use crate::engine::{Engine, EpisodeResult};
@@ -91,25 +92,6 @@ pub fn engine_checkpoint(cfg: &RunConfig, engine: &Engine, curve: CurveMark) -> 
         .map(|l| l.policy.to_file(beta, &note).to_bytes())
         .collect();
     Checkpoint::after(cfg, curve, policies, module_rngs, world_rng)
-}
-
-/// Puts a checkpoint's state into a fresh engine of the same run.
-pub fn restore_engine(engine: &mut Engine, ck: &Checkpoint, path: &str) -> Result<()> {
-    if ck.policies.len() != engine.learners.len() {
-        bail!(
-            "{path}: {} policies in the checkpoint, the run has {} learners",
-            ck.policies.len(),
-            engine.learners.len()
-        );
-    }
-    for (i, (l, bytes)) in engine.learners.iter_mut().zip(&ck.policies).enumerate() {
-        l.restore_policy(bytes, &format!("{path}: policy {i}"))?;
-    }
-    engine
-        .set_rng_states(&ck.module_rngs, &ck.world_rng)
-        .map_err(|e| anyhow::anyhow!("{path}: {e}"))?;
-    engine.episode = ck.episodes_done;
-    Ok(())
 }
 
 /// `coordinator train`.

@@ -12,36 +12,6 @@
 use crate::lattice::{Lattice, Pos, EMPTY, OBSTACLE};
 use shared::Dir;
 
-/// Reusable buffers for the searches (generation-stamped, so nothing is cleared per call).
-#[derive(Clone, Debug, Default)]
-pub struct Scratch {
-    stamp: Vec<u32>,
-    label: Vec<u8>,
-    generation: u32,
-    queues: [Vec<u32>; 4],
-    /// How many checks needed a search (for benchmarks and tests).
-    pub searches: u64,
-}
-
-impl Scratch {
-    /// Becomes equivalent to `src` (same grid size, same count of searches), keeping its
-    /// own buffers when the size matches: stamps older than the generation mean nothing.
-    pub(crate) fn reset_from(&mut self, src: &Scratch) {
-        if self.stamp.len() != src.stamp.len() {
-            self.stamp.clone_from(&src.stamp);
-            self.label.clone_from(&src.label);
-            self.generation = src.generation;
-        }
-        self.searches = src.searches;
-    }
-
-    pub(crate) fn resize(&mut self, cells: usize) {
-        self.stamp = vec![0; cells];
-        self.label = vec![0; cells];
-        self.generation = 0;
-    }
-}
-
 #[inline]
 fn is_module(raw: u32) -> bool {
     raw < OBSTACLE
@@ -200,6 +170,13 @@ fn lockstep_search(l: &mut Lattice, p: Pos, groups: &[Dir]) -> bool {
                 return false;
             }
         }
+    }
+}
+
+impl Lattice {
+    /// True when the modules are face-connected (obstacles do not connect).
+    pub fn is_connected(&self) -> bool {
+        all_connected(self)
     }
 }
 

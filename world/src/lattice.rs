@@ -39,6 +39,36 @@ pub(crate) const OBSTACLE: u32 = u32::MAX - 1;
 /// this, the grid grows. Neighbourhood reads of a module and of its target never leave it.
 const EDGE: i32 = 3;
 
+/// Reusable buffers for the connectivity searches (`connectivity.rs`) (generation-stamped, so nothing is cleared per call).
+#[derive(Clone, Debug, Default)]
+pub struct Scratch {
+    pub(crate) stamp: Vec<u32>,
+    pub(crate) label: Vec<u8>,
+    pub(crate) generation: u32,
+    pub(crate) queues: [Vec<u32>; 4],
+    /// How many checks needed a search (for benchmarks and tests).
+    pub searches: u64,
+}
+
+impl Scratch {
+    /// Becomes equivalent to `src` (same grid size, same count of searches), keeping its
+    /// own buffers when the size matches: stamps older than the generation mean nothing.
+    pub(crate) fn reset_from(&mut self, src: &Scratch) {
+        if self.stamp.len() != src.stamp.len() {
+            self.stamp.clone_from(&src.stamp);
+            self.label.clone_from(&src.label);
+            self.generation = src.generation;
+        }
+        self.searches = src.searches;
+    }
+
+    pub(crate) fn resize(&mut self, cells: usize) {
+        self.stamp = vec![0; cells];
+        self.label = vec![0; cells];
+        self.generation = 0;
+    }
+}
+
 /// The world's state. Module ids are `0..n`, in the order the robot was given (for a
 /// lattice file: sorted by x, then y).
 #[derive(Debug)]
@@ -50,7 +80,7 @@ pub struct Lattice {
     pub(crate) cells: Vec<u32>,
     pub(crate) modules: Vec<Pos>,
     obstacles: Vec<Pos>,
-    pub(crate) scratch: crate::connectivity::Scratch,
+    pub(crate) scratch: Scratch,
 }
 
 impl Clone for Lattice {
@@ -279,11 +309,6 @@ impl Lattice {
             hi.y = hi.y.max(p.y);
         }
         (lo, hi)
-    }
-
-    /// True when the modules are face-connected (obstacles do not connect).
-    pub fn is_connected(&self) -> bool {
-        crate::connectivity::all_connected(self)
     }
 }
 

@@ -1,8 +1,8 @@
 //! GAPS with a lookup table: one parameter per observation and action, from theta = 0
 //! (docs/MODEL.md, section 6).
 
-use super::LearnerKind;
-use crate::init::InitError;
+use super::kind::InitError;
+use super::kind::LearnerKind;
 use crate::policy::TablePolicy;
 use crate::AnyPolicy;
 use shared::config::RunConfig;

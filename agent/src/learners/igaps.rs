@@ -2,8 +2,8 @@
 //! modules to the target (docs/MODEL.md, "IGAPS stages"; the stages are run by the
 //! coordinator's stage plan from `cfg.igaps`).
 
-use super::LearnerKind;
-use crate::init::InitError;
+use super::kind::InitError;
+use super::kind::LearnerKind;
 use crate::AnyPolicy;
 use shared::config::RunConfig;
 

@@ -1,9 +1,9 @@
 //! Log-linear GAPS: the preferences a weighted sum of a feature set's features, from
 //! theta = 0 (docs/MODEL.md, "LLGAPS"; the feature sets: `crate::features`).
 
-use super::LearnerKind;
+use super::kind::InitError;
+use super::kind::LearnerKind;
 use crate::features;
-use crate::init::InitError;
 use crate::policy::LogLinearPolicy;
 use crate::AnyPolicy;
 use shared::config::RunConfig;

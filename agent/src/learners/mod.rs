@@ -7,41 +7,14 @@
 //! counters, the GAPS step of [`crate::Learner`]) is not repeated here. ARCHITECTURE.md,
 //! "Where to make a change", shows how to add one.
 
-use crate::init::InitError;
-use crate::AnyPolicy;
-use shared::config::{Algorithm, RunConfig, DEFAULT_ALPHA};
+use shared::config::Algorithm;
 
 mod gaps;
 mod igaps;
+pub mod kind;
 mod llgaps;
 
-/// What a learning algorithm (or a fixed policy) decides.
-pub trait LearnerKind: Sync {
-    /// Its name in reports and plots.
-    fn label(&self) -> &'static str;
-
-    /// Fills in the settings the run left unset that this learner needs (LLGAPS: its
-    /// feature set), before the configuration is checked.
-    fn complete(&self, _cfg: &mut RunConfig) {}
-
-    /// The learning rate of a run that gives none.
-    fn default_alpha(&self, _cfg: &RunConfig) -> f64 {
-        DEFAULT_ALPHA
-    }
-
-    /// The policy every module of a run of `cfg` starts from.
-    fn initial_policy(&self, cfg: &RunConfig) -> Result<AnyPolicy, InitError>;
-
-    /// Whether the robot grows stage by stage (IGAPS: `cfg.igaps` gives the stages).
-    fn staged(&self) -> bool {
-        false
-    }
-
-    /// Its cost per module-step relative to a table's (how experiments share out runs).
-    fn relative_cost(&self) -> f64 {
-        1.0
-    }
-}
+pub use kind::{robot_modules, InitError, LearnerKind};
 
 /// The learner of `algorithm`: the one place where learners are listed.
 pub fn of(algorithm: Algorithm) -> &'static dyn LearnerKind {
@@ -54,18 +27,10 @@ pub fn of(algorithm: Algorithm) -> &'static dyn LearnerKind {
     }
 }
 
-/// The number of modules of a run's robot as its configuration gives it (a rectangle's
-/// size, or the modules `#` of its lattice text), for learners whose policy depends on it.
-pub fn robot_modules(cfg: &RunConfig) -> Option<u32> {
-    cfg.robot.modules.or_else(|| {
-        let text = cfg.robot.lattice.as_deref()?;
-        Some(text.chars().filter(|&c| c == '#').count() as u32)
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use shared::config::RunConfig;
 
     /// Every algorithm has its learner, and the learner's policy has the run's shape.
     #[test]

@@ -2,7 +2,7 @@
 //! the agents. The rest of the driver's work is in the files beside this one (see the
 //! module doc of `swarm`).
 
-use super::inbox::Heartbeats;
+use super::heartbeats::Heartbeats;
 use super::nodes::Nodes;
 use super::SwarmOptions;
 use anyhow::{Context, Result};

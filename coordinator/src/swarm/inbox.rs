@@ -1,6 +1,6 @@
 //! What reaches the coordinator: messages from the world and the agents (each checked
 //! against its sender), the news of a node that ended or of the user's Ctrl-C, and the
-//! heartbeats that find an agent that hangs.
+//! heartbeats that find an agent that hangs (their state: `heartbeats.rs`).
 
 use super::driver::Driver;
 use super::nodes::{NodeEvent, Nodes};
@@ -37,35 +37,6 @@ impl Up {
 pub(super) struct WorldDied {
     pub status: String,
     pub during: String,
-}
-
-/// Heartbeats: the coordinator pings every watched agent each `interval`; an agent that
-/// left two pings unanswered for longer than the agent timeout is taken for hung.
-#[derive(Clone, Debug)]
-pub(super) struct Heartbeats {
-    interval: Duration,
-    last_round: Instant,
-    /// When the coordinator last looked at the heartbeats: silence is counted only while
-    /// it keeps looking (a coordinator that was stopped, or waited for the core behind the
-    /// swarm, did not hear the answers that came meanwhile: it is not the agents' fault).
-    last_look: Instant,
-    nonce: u64,
-    /// Per module: when it was last heard and how many pings it left unanswered since;
-    /// `None` while it is not watched (not registered yet, or gone).
-    watch: Vec<Option<(Instant, u32)>>,
-}
-
-impl Heartbeats {
-    /// Heartbeats for `agents` agents that count as hung after `agent_timeout`.
-    pub(super) fn new(agent_timeout: Duration, agents: usize) -> Heartbeats {
-        Heartbeats {
-            interval: (agent_timeout / 2).clamp(Duration::from_millis(100), Duration::from_secs(5)),
-            last_round: Instant::now(),
-            last_look: Instant::now(),
-            nonce: 0,
-            watch: vec![None; agents],
-        }
-    }
 }
 
 impl<T: Transport, N: Nodes> Driver<T, N> {

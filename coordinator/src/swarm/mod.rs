@@ -26,6 +26,7 @@ mod collect;
 mod driver;
 mod episode;
 mod failures;
+mod heartbeats;
 mod inbox;
 pub mod limits;
 pub mod network;
@@ -43,7 +44,24 @@ pub mod zenoh;
 
 pub use driver::Driver;
 pub use nodes::{Launch, NodeEvent, NodeState, Nodes, ProcessNodes};
-pub use run::{run_swarm, run_swarm_on};
+pub use run::run_swarm_on;
+
+/// Runs `cfg` as a swarm of processes (the `world-server` and `agent` binaries beside
+/// this coordinator): over iceoryx2 on this host, or over Zenoh with `--transport zenoh`
+/// (`opts.network`); writes the same files as `coordinator train`, and `logs/`.
+pub fn run_swarm(
+    cfg: &shared::config::RunConfig,
+    dir: &learning::output::RunDir,
+    opts: &SwarmOptions,
+) -> anyhow::Result<learning::run_loop::Summary> {
+    match &opts.network {
+        #[cfg(feature = "zenoh")]
+        Some(n) => zenoh::run_swarm_zenoh(cfg, dir, opts, n),
+        #[cfg(not(feature = "zenoh"))]
+        Some(_) => anyhow::bail!("--transport zenoh: {}", shared::transport::NO_ZENOH),
+        None => run::run_swarm_ipc(cfg, dir, opts),
+    }
+}
 
 use learning::run_loop::CheckpointOptions;
 use std::time::Duration;

@@ -82,16 +82,7 @@ impl Prepared {
 /// Runs `cfg` as a swarm of processes (the `world-server` and `agent` binaries beside
 /// this coordinator) over iceoryx2; writes the same files as `coordinator train`, and
 /// `logs/`.
-pub fn run_swarm(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<Summary> {
-    if let Some(n) = &opts.network {
-        #[cfg(feature = "zenoh")]
-        return super::zenoh::run_swarm_zenoh(cfg, dir, opts, n);
-        #[cfg(not(feature = "zenoh"))]
-        {
-            let _ = n;
-            anyhow::bail!("--transport zenoh: {}", shared::transport::NO_ZENOH);
-        }
-    }
+pub(super) fn run_swarm_ipc(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) -> Result<Summary> {
     let placed = super::placement::resolve(opts.placement.as_ref(), cfg.execution)?;
     let prep = Prepared::new(cfg, dir, opts)?;
     let opts = &opts.for_agents(prep.agents);
