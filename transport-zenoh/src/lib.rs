@@ -63,15 +63,16 @@ pub mod join;
 pub mod keys;
 mod live;
 pub mod net;
+mod session;
 mod transport;
+mod watcher;
 pub mod wire;
 
 pub use child::{zenoh_options, ArgsError};
 pub use live::PeerState;
-pub use transport::{
-    epoch_now, open_session, session_config, LiveHandle, ZenohOptions, ZenohStateWatcher,
-    ZenohTransport,
-};
+pub use session::{epoch_now, open_session, session_config, ZenohOptions};
+pub use transport::{LiveHandle, ZenohTransport};
+pub use watcher::ZenohStateWatcher;
 
 use shared::transport::{Peer, Routes, SwarmLayout};
 

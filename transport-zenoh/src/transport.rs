@@ -4,14 +4,14 @@
 
 use crate::keys;
 use crate::live::{LiveView, PeerState};
+use crate::session::{epoch_now, lock, open_err, open_session, ZenohOptions, NO_STATE_YET};
 use crate::wire::{self, Header, Kind};
-use shared::transport::{ctrl_buffer_size, hot_buffer_size, STATE_BUFFER_SIZE};
+use shared::transport::{ctrl_buffer_size, hot_buffer_size};
 use shared::transport::{
     HotFrame, Incoming, Peer, StateBroadcast, SwarmLayout, Transport, TransportError,
 };
 use std::collections::{HashMap, VecDeque};
-use std::path::PathBuf;
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::{Publisher, Subscriber};
@@ -19,122 +19,6 @@ use zenoh::qos::{CongestionControl, Priority, Reliability};
 use zenoh::query::Queryable;
 use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
-
-/// How an endpoint joins the Zenoh network of a run. Processes of a run may differ in
-/// these (but not in the layout).
-#[derive(Clone, Debug)]
-pub struct ZenohOptions {
-    /// Endpoints to connect to (`tcp/HOST:PORT`, `tls/HOST:PORT`): the coordinator's.
-    pub connect: Vec<String>,
-    /// Endpoints to listen on (`tcp/127.0.0.1:0`: a free port of the loopback). Empty:
-    /// listen nowhere (other endpoints reach this one over the links it opens).
-    pub listen: Vec<String>,
-    /// This endpoint's epoch: greater than the epoch of any earlier endpoint of the same
-    /// peer in the run. `None`: the time now in nanoseconds since the Unix epoch.
-    pub epoch: Option<u64>,
-    /// How long a send waits for room in the receiver's inbox before failing with
-    /// [`TransportError::ReceiverFull`].
-    pub send_timeout: Duration,
-    /// How long a send to a peer not seen yet waits for it to appear before failing with
-    /// [`TransportError::NotConnected`] (its news travels over the network).
-    pub connect_grace: Duration,
-    /// How long opening waits for the connect endpoints.
-    pub open_timeout: Duration,
-    /// A link silent this long is taken for dropped (its peer's tokens vanish).
-    pub lease: Duration,
-    /// A Zenoh configuration file (JSON5) to start from: TLS certificates, buffer sizes.
-    /// The mode, the endpoints and the scouting are set on top of it.
-    pub config_file: Option<PathBuf>,
-}
-
-impl Default for ZenohOptions {
-    fn default() -> Self {
-        ZenohOptions {
-            connect: Vec::new(),
-            listen: Vec::new(),
-            epoch: None,
-            send_timeout: Duration::from_secs(1),
-            connect_grace: Duration::from_secs(2),
-            open_timeout: Duration::from_secs(10),
-            lease: Duration::from_secs(3),
-            config_file: None,
-        }
-    }
-}
-
-/// The time now in nanoseconds since the Unix epoch (an endpoint's default epoch).
-pub fn epoch_now() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(1)
-}
-
-fn open_err(what: impl Into<String>, e: impl std::fmt::Display) -> TransportError {
-    TransportError::Open {
-        what: what.into(),
-        source: e.to_string().into(),
-    }
-}
-
-/// The Zenoh configuration of an endpoint: peer mode, no multicast scouting, gossip to
-/// the next hop only (so every endpoint learns the listening endpoints of the others
-/// from the one it connects to), exactly the endpoints given.
-pub fn session_config(o: &ZenohOptions) -> Result<zenoh::Config, TransportError> {
-    let mut c = match &o.config_file {
-        Some(p) => zenoh::Config::from_file(p)
-            .map_err(|e| open_err(format!("the Zenoh configuration {}", p.display()), e))?,
-        None => zenoh::Config::default(),
-    };
-    let list = |v: &[String]| -> String {
-        let quoted: Vec<String> = v.iter().map(|e| format!("{e:?}")).collect();
-        format!("[{}]", quoted.join(","))
-    };
-    let lease = o.lease.as_millis().max(100);
-    let settings = [
-        ("mode", "\"peer\"".to_string()),
-        ("listen/endpoints", list(&o.listen)),
-        ("connect/endpoints", list(&o.connect)),
-        (
-            "connect/timeout_ms",
-            o.open_timeout.as_millis().max(1).to_string(),
-        ),
-        ("connect/exit_on_failure", "true".into()),
-        ("listen/exit_on_failure", "true".into()),
-        ("scouting/multicast/enabled", "false".into()),
-        ("scouting/gossip/enabled", "true".into()),
-        ("scouting/gossip/multihop", "false".into()),
-        ("scouting/gossip/autoconnect", "[\"peer\"]".into()),
-        ("transport/link/tx/lease", lease.to_string()),
-        ("timestamping/enabled", "false".into()),
-    ];
-    for (k, v) in settings {
-        c.insert_json5(k, &v)
-            .map_err(|e| open_err(format!("the Zenoh setting {k} = {v}"), e))?;
-    }
-    Ok(c)
-}
-
-/// Opens a session with `o`'s settings.
-pub fn open_session(o: &ZenohOptions) -> Result<Session, TransportError> {
-    let cfg = session_config(o)?;
-    zenoh::open(cfg).wait().map_err(|e| {
-        open_err(
-            format!(
-                "a Zenoh session (connect {:?}, listen {:?})",
-                o.connect, o.listen
-            ),
-            e,
-        )
-    })
-}
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-/// What the world's newest-state queryable answers before the world published a state.
-const NO_STATE_YET: &str = "no state yet";
 
 /// The publisher to one peer's inbox.
 struct Outbox {
@@ -862,116 +746,6 @@ impl Drop for ZenohTransport {
                 tracing::debug!(error = %e, "liveliness token not undeclared");
             }
         }
-        if let Err(e) = self.session.close().wait() {
-            tracing::debug!(error = %e, "zenoh session not closed cleanly");
-        }
-    }
-}
-
-/// An observer of a run's state broadcast over Zenoh: its own session, a subscriber that
-/// keeps the newest [`STATE_BUFFER_SIZE`] states, and the world's newest state asked for
-/// once at the start.
-pub struct ZenohStateWatcher {
-    ring: Arc<(Mutex<Ring>, Condvar)>,
-    _sub: Subscriber<()>,
-    session: Session,
-}
-
-#[derive(Default)]
-struct Ring {
-    states: VecDeque<Vec<u8>>,
-    /// States received so far (kept or lost).
-    received: u64,
-}
-
-impl ZenohStateWatcher {
-    /// Watches run `run_id` through a session opened with `opts` (connecting to the
-    /// coordinator); waits up to `opts.connect_grace` for the world to be seen, then asks
-    /// it for its newest state.
-    pub fn open(run_id: &str, opts: &ZenohOptions) -> Result<ZenohStateWatcher, TransportError> {
-        let run = keys::run_chunk(run_id);
-        let session = open_session(opts)?;
-        let ring: Arc<(Mutex<Ring>, Condvar)> = Arc::default();
-        let r = ring.clone();
-        let sub = session
-            .declare_subscriber(keys::state(&run))
-            .callback(move |sample| {
-                let mut g = lock(&r.0);
-                if g.states.len() >= STATE_BUFFER_SIZE {
-                    g.states.pop_front();
-                }
-                g.states.push_back(sample.payload().to_bytes().into_owned());
-                g.received += 1;
-                drop(g);
-                r.1.notify_all();
-            })
-            .wait()
-            .map_err(|e| open_err("the state subscriber", e))?;
-        // The world's newest state, unless a newer one arrived meanwhile. Its queryable
-        // answers (a state, or "no state yet") once the link to the world is up; until
-        // then the question goes nowhere, so it is asked again.
-        let deadline = Instant::now() + opts.connect_grace;
-        while Instant::now() < deadline {
-            let replies = session
-                .get(keys::state_last(&run))
-                .timeout(Duration::from_millis(200))
-                .wait()
-                .map_err(|e| open_err("the world's newest state", e))?;
-            if let Ok(reply) = replies.recv() {
-                if let Ok(sample) = reply.result() {
-                    let mut g = lock(&ring.0);
-                    if g.received == 0 {
-                        g.states.push_back(sample.payload().to_bytes().into_owned());
-                        g.received += 1;
-                        drop(g);
-                        ring.1.notify_all();
-                    }
-                }
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        Ok(ZenohStateWatcher {
-            ring,
-            _sub: sub,
-            session,
-        })
-    }
-
-    /// States received so far (kept or lost).
-    pub fn received(&self) -> u64 {
-        lock(&self.ring.0).received
-    }
-}
-
-impl shared::transport::StateObserver for ZenohStateWatcher {
-    fn try_next(&mut self) -> Result<Option<Vec<u8>>, TransportError> {
-        Ok(lock(&self.ring.0).states.pop_front())
-    }
-
-    fn next(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
-        let deadline = Instant::now() + timeout;
-        let mut g = lock(&self.ring.0);
-        loop {
-            if let Some(s) = g.states.pop_front() {
-                return Ok(Some(s));
-            }
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                return Ok(None);
-            }
-            g = self
-                .ring
-                .1
-                .wait_timeout(g, left)
-                .unwrap_or_else(|p| p.into_inner())
-                .0;
-        }
-    }
-}
-
-impl Drop for ZenohStateWatcher {
-    fn drop(&mut self) {
         if let Err(e) = self.session.close().wait() {
             tracing::debug!(error = %e, "zenoh session not closed cleanly");
         }
