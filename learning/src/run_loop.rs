@@ -2,7 +2,7 @@
 //! episodes until the end, IGAPS stage after stage, a progress bar, a checkpoint every K
 //! episodes and at a clean stop (Ctrl-C, SIGTERM, `--stop-after`), and the files a run
 //! writes. What runs an episode is an [`Episodes`]: the in-process engine
-//! ([`crate::train`]) or the swarm's driver ([`crate::swarm`]).
+//! ([`crate::train`]) or the swarm's driver (`coordinator::swarm`).
 
 use crate::checkpoint::{self, Checkpoint};
 use crate::checkpoint_writer::Writer;
