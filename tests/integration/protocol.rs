@@ -109,6 +109,20 @@ fn pooled_gaps_on_threads_equals_the_engine() {
     );
 }
 
+/// The reward baseline (issue 24's remedy) is the coordinator's: the agents learn from
+/// the advantage it sends, the engine's arithmetic, pooled and independent.
+#[test]
+fn a_reward_baseline_on_threads_equals_the_engine() {
+    equals_the_engine(
+        "--modules 6 --episodes 60 --steps 30 --seed 3 --reward-baseline 0.05",
+        &["policy.bin"],
+    );
+    equals_the_engine(
+        "--modules 4 --episodes 40 --steps 20 --seed 9 --learning independent --reward-baseline 0.1",
+        &["policy.bin", "policies/module-2.bin"],
+    );
+}
+
 #[test]
 fn independent_learners_on_threads_equal_the_engine() {
     equals_the_engine(

@@ -52,6 +52,9 @@ pub struct Driver<T, N> {
     pub(super) world_restarts: u32,
     /// The learning messages of each episode.
     pub(super) traffic: super::traffic::Traffic,
+    /// The reward baseline (`reward.baseline`): the agents learn from the robot's reward
+    /// minus its running mean, as the engine's learners do.
+    pub(super) baseline: learning::reward::Baseline,
 }
 
 impl<T: Transport, N: Nodes> Driver<T, N> {
@@ -79,6 +82,7 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
             last_checkpoint: None,
             world_restarts: 0,
             traffic: Default::default(),
+            baseline: learning::reward::Baseline::new(cfg.reward.baseline, 1),
         }
     }
 

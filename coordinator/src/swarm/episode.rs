@@ -83,9 +83,16 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
             rechecks: done.rechecks,
             ..Default::default()
         };
+        // What the agents learn from: the reward, less its running mean with a baseline
+        // (`learning::reward`, the engine's arithmetic; without one, the reward itself).
+        let learn_from = if cfg.learning == Learning::Agreement {
+            reward
+        } else {
+            self.baseline.advantage(0, reward)
+        };
         if cfg.learning != Learning::Agreement {
             traffic.coordinator_learning += self.living().count() as u64;
-            self.tell_episode_end(e, reward, &done.views)?;
+            self.tell_episode_end(e, learn_from, &done.views)?;
         }
         if cfg.learning == Learning::Pooled {
             let parts = self.collect("the agents' counters", |m| match m {
@@ -102,7 +109,7 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
             traffic.coordinator_learning += self.living().count() as u64;
             self.tell_agents(&CoordinatorToAgent::PooledUpdate {
                 episode: e,
-                reward,
+                reward: learn_from,
                 counts: sum.to_wire(),
             })?;
         }

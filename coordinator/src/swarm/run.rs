@@ -34,11 +34,17 @@ impl Prepared {
         // Validate the policy set-up and the IGAPS schedule here, where the error is
         // easiest to read.
         agent::init::initial_policy(cfg)?;
-        if !cfg.reward.is_default() {
+        if cfg.reward.signal != shared::config::RewardSignal::Robot {
             anyhow::bail!(
-                "run.toml field `reward`: the swarm learns from the robot's reward without a \
-                 baseline; local rewards and the baseline are settings of the in-process \
-                 engine (`coordinator train`, `coordinator experiment`)"
+                "run.toml field `reward.signal`: the swarm learns from the robot's reward (with \
+                 or without a baseline); local rewards are a setting of the in-process engine \
+                 (`coordinator train`, `coordinator experiment`)"
+            );
+        }
+        if opts.checkpoints.resume && cfg.reward.baseline != 0.0 {
+            anyhow::bail!(
+                "--resume: a checkpoint does not hold the reward baseline's running mean \
+                 (run.toml field `reward.baseline`); rerun from the start"
             );
         }
         if cfg.igaps.as_ref().is_some_and(|s| s.restart_temperature) {

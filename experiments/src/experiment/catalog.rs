@@ -281,7 +281,11 @@ pub fn plan(
         baselines,
         rule: ConvergenceRule::default(),
         detector: DetectorRule::default(),
-        level: if name == ExperimentName::Remedies { 0.5 } else { 0.6 },
+        level: if name == ExperimentName::Remedies {
+            0.5
+        } else {
+            0.6
+        },
         level_of: if name == ExperimentName::Remedies {
             super::remedies::REFERENCE.to_string()
         } else {
