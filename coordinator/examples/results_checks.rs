@@ -505,7 +505,7 @@ fn remedies(root: &Path, out: &mut Out) -> Result<()> {
         let (d, dse, p) = welch(&f, &fg);
         let staged = rows
             .iter()
-            .any(|r| r.f64("target_from").map_or(false, |x| x > 0.0));
+            .any(|r| r.f64("target_from").is_ok_and(|x| x > 0.0));
         let km = |from_last: bool| -> Result<String> {
             let obs: Vec<Obs> = rows
                 .iter()

@@ -123,7 +123,7 @@ pub struct RunArgs {
     #[arg(long, value_enum)]
     pub reward_signal: Option<shared::config::RewardSignal>,
     /// Subtract a running mean of the reward, updated by this step each episode (0: none;
-    /// in-process runs only).
+    /// 0.01 made GAPS learn at 70 modules, docs/RESULTS.md).
     #[arg(long)]
     pub reward_baseline: Option<f64>,
 }
