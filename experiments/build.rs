@@ -18,12 +18,24 @@ fn main() {
         .unwrap_or(false);
     println!("cargo:rustc-env=SRMR_BUILD_COMMIT={commit}");
     println!("cargo:rustc-env=SRMR_BUILD_DIRTY={dirty}");
-    // Build again when the commit moves or a source of the workspace changes.
-    if let Some(dir) = git(&["rev-parse", "--git-dir"]) {
+    // Build again when this tree's commit moves: its HEAD and the branch HEAD names (its
+    // file, or packed-refs while git keeps it packed), not every branch of the repository
+    // (a commit in another worktree or on another branch changes nothing here); and when
+    // a source changes (the dirty flag).
+    let abs = |what: &str| git(&["rev-parse", "--path-format=absolute", what]);
+    if let Some(dir) = abs("--git-dir") {
         println!("cargo:rerun-if-changed={dir}/HEAD");
     }
-    if let Some(common) = git(&["rev-parse", "--git-common-dir"]) {
-        println!("cargo:rerun-if-changed={common}/refs/heads");
+    if let (Some(common), Some(branch)) = (
+        abs("--git-common-dir"),
+        git(&["symbolic-ref", "-q", "HEAD"]),
+    ) {
+        let loose = format!("{common}/{branch}");
+        if std::path::Path::new(&loose).exists() {
+            println!("cargo:rerun-if-changed={loose}");
+        } else {
+            println!("cargo:rerun-if-changed={common}/packed-refs");
+        }
     }
     for d in [
         "src",
