@@ -18,44 +18,10 @@ pub struct Table {
     pub from: u32,
     pub rounds: u32,
     pub views: Vec<u16>,
-    #[serde(with = "bytes")]
+    /// Serde bytes (bincode: the length, then one copy) rather than a sequence of single
+    /// bytes, each its own call: a table holds thousands of actions.
+    #[serde(with = "serde_bytes")]
     pub actions: Vec<u8>,
-}
-
-/// A `Vec<u8>` as serde bytes (bincode: the length, then one copy) rather than a sequence
-/// of single bytes, each its own call: a table holds thousands of actions.
-mod bytes {
-    use serde::de::{Deserializer, SeqAccess, Visitor};
-    use serde::Serializer;
-    use std::fmt;
-
-    pub fn serialize<S: Serializer>(v: &[u8], s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_bytes(v)
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<u8>, D::Error> {
-        struct Bytes;
-        impl<'de> Visitor<'de> for Bytes {
-            type Value = Vec<u8>;
-            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-                f.write_str("bytes")
-            }
-            fn visit_bytes<E>(self, v: &[u8]) -> Result<Vec<u8>, E> {
-                Ok(v.to_vec())
-            }
-            fn visit_byte_buf<E>(self, v: Vec<u8>) -> Result<Vec<u8>, E> {
-                Ok(v)
-            }
-            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<u8>, A::Error> {
-                let mut v = Vec::new();
-                while let Some(b) = seq.next_element()? {
-                    v.push(b);
-                }
-                Ok(v)
-            }
-        }
-        d.deserialize_byte_buf(Bytes)
-    }
 }
 
 impl Table {
