@@ -129,13 +129,9 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         }
     }
     if let (Some(e), false) = (args.execution, args.name == ExperimentName::Async) {
-        let exec = match e {
-            learning::args::ExecutionArg::Sync => shared::config::Execution::Sync,
-            learning::args::ExecutionArg::Async => shared::config::Execution::Async,
-        };
         for c in plan.conditions.iter_mut().chain(plan.baselines.iter_mut()) {
-            c.cfg.execution = exec;
-            if exec == shared::config::Execution::Async && c.cfg.async_spec.is_none() {
+            c.cfg.execution = e;
+            if e == shared::config::Execution::Async && c.cfg.async_spec.is_none() {
                 c.cfg.async_spec = Some(Default::default());
             }
         }

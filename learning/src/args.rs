@@ -1,47 +1,13 @@
 //! Command-line options of a run, turned into a [`RunConfig`].
 
 use anyhow::{bail, Context, Result};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use shared::config::{
     AgreementShare, Algorithm, AsyncSpec, BetaSchedule, BetaShape, Execution, IgapsSchedule,
     Learning, RobotSpec, RunConfig, StagePlacement,
 };
 use shared::ObservationModel;
 use std::path::PathBuf;
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum LearningArg {
-    Pooled,
-    Independent,
-    Agreement,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum AgreementShareArg {
-    Reward,
-    Experience,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum ObservationArg {
-    Moore2,
-    Moore3,
-    Vonneumann,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum ActionsArg {
-    /// The nine actions N NE E SE S SW W NW NOP.
-    Standard,
-    /// The asynchronous eleven: the nine plus HOLD2 and HOLD4 (wait 2 or 4 clock periods).
-    Async11,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum ExecutionArg {
-    Sync,
-    Async,
-}
 
 /// The options that define a run (shared by `train` and `swarm`).
 #[derive(Args, Clone, Debug)]
@@ -81,11 +47,11 @@ pub struct RunArgs {
     /// How beta goes to --beta-final: linearly, or exponentially (the same factor every
     /// episode).
     #[arg(long, value_enum)]
-    pub beta_shape: Option<BetaShapeArg>,
+    pub beta_shape: Option<BetaShape>,
     /// Pooled (counters summed, one update for all), independent learning, or learning by
     /// agreement between face neighbours (no centre).
     #[arg(long, value_enum)]
-    pub learning: Option<LearningArg>,
+    pub learning: Option<Learning>,
     /// Learning by agreement: synchronous agreement rounds at each episode's end
     /// (default 10).
     #[arg(long)]
@@ -93,19 +59,19 @@ pub struct RunArgs {
     /// Learning by agreement: agree on the reward only, or on the reward and the counters
     /// (experience, the default).
     #[arg(long, value_enum)]
-    pub agreement_share: Option<AgreementShareArg>,
+    pub agreement_share: Option<AgreementShare>,
     /// Observation model (default moore2; moore3 when the lattice has obstacles).
     #[arg(long, value_enum)]
-    pub observation: Option<ObservationArg>,
+    pub observation: Option<ObservationModel>,
     /// Action set: the standard nine, or the asynchronous eleven (the seeds' 11 actions).
     #[arg(long, value_enum)]
-    pub actions: Option<ActionsArg>,
+    pub actions: Option<shared::ActionSet>,
     /// LLGAPS feature set (moore2-144, moore3-288, vonneumann-220, indicators-moore2, ...).
     #[arg(long)]
     pub features: Option<String>,
     /// Synchronous rounds or asynchronous clocks.
     #[arg(long, value_enum)]
-    pub execution: Option<ExecutionArg>,
+    pub execution: Option<Execution>,
     /// IGAPS stage sizes, comma separated (default: 2, 4, ... up to the target).
     #[arg(long, value_delimiter = ',')]
     pub igaps_sizes: Option<Vec<u32>>,
@@ -114,7 +80,7 @@ pub struct RunArgs {
     pub igaps_carry: Option<f64>,
     /// IGAPS: which modules make up a stage's robot.
     #[arg(long, value_enum)]
-    pub igaps_placement: Option<PlacementArg>,
+    pub igaps_placement: Option<StagePlacement>,
     /// IGAPS: start beta's schedule again at each stage (over that stage's most episodes).
     #[arg(long)]
     pub igaps_restart_temperature: bool,
@@ -126,35 +92,6 @@ pub struct RunArgs {
     /// 0.01 made GAPS learn at 70 modules, docs/RESULTS.md).
     #[arg(long)]
     pub reward_baseline: Option<f64>,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum BetaShapeArg {
-    Linear,
-    Exponential,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum PlacementArg {
-    /// The compact rectangle of the stage's size.
-    Compact,
-    /// The target's first modules by columns from the West: modules join at the front.
-    Front,
-    /// The target's last modules by columns: modules join at the back.
-    Back,
-    /// The target's first modules row by row from the bottom: modules join on top.
-    Top,
-}
-
-impl PlacementArg {
-    pub fn placement(self) -> StagePlacement {
-        match self {
-            PlacementArg::Compact => StagePlacement::Compact,
-            PlacementArg::Front => StagePlacement::Front,
-            PlacementArg::Back => StagePlacement::Back,
-            PlacementArg::Top => StagePlacement::Top,
-        }
-    }
 }
 
 impl RunArgs {
@@ -206,17 +143,10 @@ impl RunArgs {
             c.beta.end = v;
         }
         if let Some(s) = self.beta_shape {
-            c.beta.shape = match s {
-                BetaShapeArg::Linear => BetaShape::Linear,
-                BetaShapeArg::Exponential => BetaShape::Exponential,
-            };
+            c.beta.shape = s;
         }
         if let Some(l) = self.learning {
-            c.learning = match l {
-                LearningArg::Pooled => Learning::Pooled,
-                LearningArg::Independent => Learning::Independent,
-                LearningArg::Agreement => Learning::Agreement,
-            };
+            c.learning = l;
         }
         if c.learning == Learning::Agreement {
             let mut a = c.agreement_spec();
@@ -224,10 +154,7 @@ impl RunArgs {
                 a.rounds = k;
             }
             if let Some(s) = self.agreement_share {
-                a.share = match s {
-                    AgreementShareArg::Reward => AgreementShare::Reward,
-                    AgreementShareArg::Experience => AgreementShare::Experience,
-                };
+                a.share = s;
             }
             c.agreement = Some(a);
         } else {
@@ -237,21 +164,12 @@ impl RunArgs {
             c.agreement = None;
         }
         match self.observation {
-            Some(o) => {
-                c.observation = match o {
-                    ObservationArg::Moore2 => ObservationModel::Moore2,
-                    ObservationArg::Moore3 => ObservationModel::Moore3,
-                    ObservationArg::Vonneumann => ObservationModel::VonNeumann,
-                }
-            }
+            Some(o) => c.observation = o,
             None if lattice_has_obstacles => c.observation = ObservationModel::Moore3,
             None => {}
         }
         if let Some(a) = self.actions {
-            c.actions = match a {
-                ActionsArg::Standard => shared::ActionSet::Standard,
-                ActionsArg::Async11 => shared::ActionSet::Async11,
-            };
+            c.actions = a;
         }
         if let Some(f) = &self.features {
             c.features = Some(f.clone());
@@ -264,10 +182,7 @@ impl RunArgs {
             c.alpha = default_alpha(&c);
         }
         if let Some(e) = self.execution {
-            c.execution = match e {
-                ExecutionArg::Sync => Execution::Sync,
-                ExecutionArg::Async => Execution::Async,
-            };
+            c.execution = e;
         }
         if c.execution == Execution::Async && c.async_spec.is_none() {
             c.async_spec = Some(AsyncSpec::default());
@@ -296,7 +211,7 @@ impl RunArgs {
                 s.carry = v;
             }
             if let Some(p) = self.igaps_placement {
-                s.placement = p.placement();
+                s.placement = p;
             }
             if self.igaps_restart_temperature {
                 s.restart_temperature = true;

@@ -139,6 +139,7 @@ impl std::fmt::Display for Action {
 /// how it can let its neighbours move first.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum ActionSet {
     #[default]
     Standard,

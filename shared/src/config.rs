@@ -45,6 +45,7 @@ impl Algorithm {
 /// How modules share experience.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Learning {
     /// All modules' counters are summed and every module applies the same update.
     Pooled,
@@ -67,6 +68,7 @@ impl Learning {
 /// What modules agree on when they learn by agreement.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum AgreementShare {
     /// The reward only: each module updates from its own counters.
     Reward,
@@ -96,6 +98,7 @@ impl Default for AgreementSpec {
 /// Synchronous rounds or asynchronous clocks (model.md section 4).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Execution {
     Sync,
     Async,
@@ -131,6 +134,7 @@ pub struct BetaSchedule {
 /// The shape of a temperature schedule.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum BetaShape {
     /// `start + (end - start) * f`, f = e / (episodes - 1).
     #[default]
@@ -226,6 +230,7 @@ fn is_one(v: &f64) -> bool {
 /// Which modules make up an IGAPS stage's robot of k modules.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum StagePlacement {
     /// The compact rectangle of k modules (a lattice file: the first k modules of the
     /// target in breadth-first order); the default.

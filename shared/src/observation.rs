@@ -5,12 +5,14 @@ use serde::{Deserialize, Serialize};
 /// How a module sees its neighbourhood.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum ObservationModel {
     /// 8 neighbours, module or not: bit i set when neighbour i (N=0 .. NW=7) is a module.
     Moore2,
     /// 8 neighbours, empty / module / obstacle: base-3 digit i = 0, 1, 2.
     Moore3,
     /// 4 face neighbours, module or not: bits N=0, E=1, S=2, W=3.
+    #[cfg_attr(feature = "clap", value(name = "vonneumann"))]
     VonNeumann,
 }
 

@@ -92,7 +92,7 @@ pub struct ExperimentArgs {
     /// Run every condition synchronously or asynchronously (the `async` experiment
     /// compares both and ignores this).
     #[arg(long, value_enum)]
-    pub execution: Option<learning::args::ExecutionArg>,
+    pub execution: Option<shared::config::Execution>,
     /// Do not run: read the runs already in --out (same settings) and write the CSVs and
     /// plots again.
     #[arg(long)]
