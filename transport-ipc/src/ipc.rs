@@ -1870,6 +1870,7 @@ pub fn remove_prefix_resources(prefix: &str) -> Result<usize, TransportError> {
         .to_string();
     let node_dir = Path::new(&node_dir);
     let mut removed = 0;
+    let mut last_parent: Option<PathBuf> = None;
     for path in prefix_resources(prefix)? {
         let r = if path.is_dir() {
             std::fs::remove_dir_all(&path)
@@ -1887,11 +1888,21 @@ pub fn remove_prefix_resources(prefix: &str) -> Result<usize, TransportError> {
             }
         }
         // A node's files live in `nodes/<node id>/` (the directory itself is
-        // not prefixed): drop the directory once it is empty.
-        if let Some(parent) = path.parent() {
-            if parent.parent() == Some(node_dir) {
-                let _ = std::fs::remove_dir(parent);
+        // not prefixed; they are listed together): drop the directory once the
+        // listing moved past it (one attempt per directory, not per file).
+        let parent = path.parent().map(Path::to_path_buf);
+        if parent != last_parent {
+            if let Some(done) = last_parent.take() {
+                if done.parent() == Some(node_dir) {
+                    let _ = std::fs::remove_dir(&done);
+                }
             }
+            last_parent = parent;
+        }
+    }
+    if let Some(done) = last_parent {
+        if done.parent() == Some(node_dir) {
+            let _ = std::fs::remove_dir(&done);
         }
     }
     if removed > 0 {
