@@ -162,6 +162,8 @@ fn igaps_stages_on_threads_equal_the_engine() {
     for args in [
         "--algorithm igaps --modules 6 --episodes 90 --steps 20 --seed 3",
         "--algorithm igaps --modules 6 --episodes 90 --steps 20 --seed 8 --learning independent",
+        // The reward baseline's running mean starts again at each stage, in both.
+        "--algorithm igaps --modules 6 --episodes 90 --steps 20 --seed 5 --reward-baseline 0.05",
     ] {
         let s = Scratch::new("proto-igaps");
         let cfg = config(args);

@@ -329,6 +329,9 @@ impl<T: Transport, N: Nodes> Episodes for Driver<T, N> {
     }
 
     fn enter_stage(&mut self, plan: &StagePlan, k: usize, _used: u32, beta: f64) -> Result<()> {
+        // A stage's engine starts its reward baseline from 0 (the reward's scale changes
+        // with the robot's size): so does the swarm's.
+        self.baseline = learning::reward::Baseline::new(self.cfg.reward.baseline, 1);
         let prev = self.stage_policies(beta)?;
         self.set_up_stage(plan, k, Some(prev))
     }
