@@ -219,7 +219,7 @@ fn run(cli: Cli) -> Result<()> {
             let summary = coordinator::swarm::run_swarm(&cfg, dir, &opts)?;
             summary.print(&format!(
                 "swarm {} ({} agent processes)",
-                cfg.algorithm.name(),
+                agent::learners::of(cfg.algorithm).label(),
                 world::format::initial_lattice(&cfg.robot)?.module_count()
             ));
             println!("  outputs in {}", dir.dir.display());
@@ -231,7 +231,7 @@ fn run(cli: Cli) -> Result<()> {
             let summary = learning::train::train_with(&cfg, dir, &checkpoints)?;
             summary.print(&format!(
                 "train {} ({} modules)",
-                cfg.algorithm.name(),
+                agent::learners::of(cfg.algorithm).label(),
                 world::format::initial_lattice(&cfg.robot)?.module_count()
             ));
             println!("  outputs in {}", dir.dir.display());
