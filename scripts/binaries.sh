@@ -24,6 +24,12 @@ else
         srmr_prev=$a
     done
 fi
+# SRMR_ALL_TARGETS=1: build as .ci/run does (every package, every target), so that a
+# target directory built that way is found up to date instead of rebuilt with other
+# features (the integration tests' launch-script test, under .ci/run).
+if [ "${SRMR_ALL_TARGETS:-0}" = 1 ]; then
+    srmr_features+=(--workspace --all-targets)
+fi
 cargo build --release --quiet --manifest-path "$srmr_root/Cargo.toml" "${srmr_features[@]}"
 bins="$(cargo metadata --format-version 1 --no-deps --manifest-path "$srmr_root/Cargo.toml" |
     sed -n 's/.*"target_directory":"\([^"]*\)".*/\1/p')/release"

@@ -430,14 +430,18 @@ fn the_launch_script_honours_cargo_target_dir_and_the_callers_directory() {
         .to_path_buf();
     std::fs::copy(fixture("rect3x2.txt"), sc.join("robot.txt")).expect("copy the lattice");
     let script = repo_root().join("scripts/launch-swarm.sh");
-    // The script builds the binaries into `target`: with the features this suite's
-    // binaries have, or it would replace them by a build without Zenoh under the
-    // tests still to run (the Zenoh ones).
+    // The script builds the binaries into `target`: as this suite's binaries were built
+    // (with Zenoh: .ci/run's `--workspace --all-targets --features zenoh`; without: the
+    // README's `cargo build --release`), so that it finds them up to date. Built any
+    // other way, it would recompile and replace them under the tests still running
+    // (the Zenoh tests failed without Zenoh; the asynchronous ones, starved of CPU by
+    // the rebuild, timed out).
     let zenoh = if cfg!(feature = "zenoh") { "1" } else { "0" };
     let mut cmd = Command::new(&script);
     cmd.current_dir(&sc.path)
         .env("CARGO_TARGET_DIR", &target)
         .env("SRMR_ZENOH", zenoh)
+        .env("SRMR_ALL_TARGETS", zenoh)
         .args([
             "--lattice",
             "robot.txt",
@@ -460,6 +464,7 @@ fn the_launch_script_honours_cargo_target_dir_and_the_callers_directory() {
     cmd.current_dir(&sc.path)
         .env("CARGO_TARGET_DIR", &target)
         .env("SRMR_ZENOH", zenoh)
+        .env("SRMR_ALL_TARGETS", zenoh)
         .args(["--config", "rel/out/run.toml", "--episodes", "2"]);
     run_cmd(&mut cmd).ok();
     assert!(sc.join("runs/swarm/curve.csv").exists());
