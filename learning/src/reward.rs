@@ -157,7 +157,6 @@ impl Shaping {
     /// The update of the episode just played on `core`: pooled (`learners` has one) or
     /// one learner per module.
     pub fn update(&mut self, core: &EpisodeCore, learners: &mut [Learner]) {
-        let r = module_rewards(core, self.spec.signal);
         if self.spec.signal == RewardSignal::Robot {
             let adv = self.baseline.advantage(0, core.reward());
             for l in learners.iter_mut() {
@@ -166,7 +165,7 @@ impl Shaping {
             }
             return;
         }
-        let adv: Vec<f64> = r
+        let adv: Vec<f64> = module_rewards(core, self.spec.signal)
             .iter()
             .enumerate()
             .map(|(i, &ri)| self.baseline.advantage(i, ri))
