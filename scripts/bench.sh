@@ -207,12 +207,12 @@ bench_rounds() {
 scale_ticks() { awk '{print $14+$15}' /proc/"$1"/stat 2>/dev/null || echo 0; }
 bench_scale() {
     local n e d c t0 l up first pids before after per rss pss k p
-    declare -A EP=([6]=200 [70]=30 [300]=10 [700]=10 [1000]=10)
-    [ "$QUICK" = 1 ] && EP=([6]=50 [70]=10 [300]=4 [700]=4 [1000]=4)
+    declare -A EP=([6]=200 [70]=30 [300]=10 [1000]=10)
+    [ "$QUICK" = 1 ] && EP=([6]=50 [70]=10 [300]=4 [1000]=4)
     echo
     echo "== scale: the synchronous swarm from 6 to 1,000 agents (pooled GAPS, T = 50, --seed 1, default placement)"
     printf '%6s %8s %9s %9s %10s %13s %11s %9s %9s %7s %6s\n' agents episodes "up (s)" "1st ep (s)" episodes/s "ms/agent/ep" "idle CPU %" "RSS kB" "PSS kB" curve load
-    for n in 6 70 300 700 1000; do
+    for n in 6 70 300 1000; do
         e=${EP[$n]}
         d=$OUT/scale$n
         rm -rf "$d" "$d-engine"

@@ -5,21 +5,28 @@
 //! All services of a run live in their own iceoryx2 namespace: the config's
 //! `global.prefix` is derived from [`SwarmLayout::run_id`] (see [`run_prefix`]),
 //! so two runs (or two parallel tests) never see each other. Every peer `P`
-//! (`world`, `coordinator`, `agent-<i>`) owns an inbox made of three services:
+//! (`world`, `coordinator`, `agent-<i>`) owns an inbox made of two services:
 //!
 //! | service          | pattern                               | purpose                  |
 //! |------------------|---------------------------------------|--------------------------|
-//! | `swarm/P/hot`    | pub-sub, `HotSample`, header `MsgHeader` | hot path frames       |
-//! | `swarm/P/ctrl`   | pub-sub, `[u8]`, header `MsgHeader`   | control, ≤ max_ctrl_bytes |
+//! | `swarm/P/inbox`  | pub-sub, `[u8]`, header `MsgHeader`   | hot frames ([`FLAG_HOT`], 32 bytes) and control messages (≤ max_ctrl_bytes) |
 //! | `swarm/P/wake`   | event                                 | "you have mail"          |
 //!
 //! plus, for the world's broadcast, `swarm/state` (pub-sub `[u8]`) and
 //! `swarm/state/wake` (event). A sender publishes the sample, then notifies the
-//! receiver's wake service with the event id of the subscriber it filled (hot or
-//! ctrl); the receiver blocks on its listener (no spinning), consumes the pending
-//! events and then drains the subscribers they name, as many messages from each as
-//! they counted notifications (a wait that ends without an event, and every
-//! `try_recv`, drains both fully).
+//! receiver's wake service with [`EVENT_MSG`]; the receiver blocks on its listener
+//! (no spinning), consumes the pending events and then drains its subscriber, as many
+//! messages as they counted notifications (a wait that ends without an event, and
+//! every `try_recv`, drains it fully).
+//!
+//! Hot frames and control messages share one service (they had one each until issue
+//! 23): every service a process opens costs it descriptors for as long as it is open
+//! (its static config, the node's tag of it, its dynamic config; per port a tag, per
+//! publisher its data segment, per connection a file), and the world-server and the
+//! coordinator open every agent's inbox and are subscribed by every agent: one
+//! service fewer per inbox took the world-server from 26 to 16 descriptors per agent
+//! (docs/results/scale-diagnosis.txt), which is what lets 1,000 agents fit a
+//! 20,000-file limit.
 //!
 //! # Senders
 //!
@@ -39,8 +46,8 @@
 //! the creator's values win; since all values are identical, whoever creates
 //! first makes no difference.) With `s` = number of senders to the inbox
 //! (`agents + 1` for world and coordinator, `2` for an agent):
-//! hot buffer `s + 16` (at most 32), ctrl buffer `2s + 16` (at most 64), both per
-//! connection (one sender's queue), history 0, publishers `s + 2`,
+//! buffer `(s + 16) + (2s + 16)` (at most 32 + 64: the hot and control buffers of
+//! [`shared::transport`]) per connection (one sender's queue), history 0, publishers `s + 2`,
 //! subscribers 2 (owner + one spare for a restarted owner), nodes `s + 4`,
 //! notifiers `s + 2`, listeners 2.
 //!
@@ -69,9 +76,9 @@
 //! # Ordering
 //!
 //! Messages from one sender are delivered in the order they were sent, across
-//! both kinds (each message carries a per sender→receiver sequence number in its
-//! user header, the receiver restores the order after draining both
-//! subscribers). There is no order between different senders.
+//! both kinds (one queue per sender→receiver connection; each message also
+//! carries a per-pair sequence number in its user header, which the receiver
+//! checks). There is no order between different senders.
 //!
 //! # Threads
 //!
@@ -127,13 +134,11 @@ use shared::transport::{
 pub type IpcTransportThreadsafe = IpcTransport<service::IpcThreadsafe>;
 
 /// Event id of a notification that names no subscriber (a sender's retry while the
-/// receiver has not connected yet): the receiver drains both.
+/// receiver has not connected yet): the receiver drains its subscriber fully.
 const EVENT_MAIL: usize = 1;
-/// Event id a sender notifies after a hot frame: the receiver drains its hot subscriber.
-const EVENT_HOT: usize = 2;
-/// Event id a sender notifies after a control message: the receiver drains its control
-/// subscriber.
-const EVENT_CTRL: usize = 3;
+/// Event id a sender notifies after a message (hot or control): the receiver takes one
+/// more message from its subscriber.
+pub const EVENT_MSG: usize = 2;
 /// Greatest event id used (services are created with this maximum). Keep it
 /// small: every listener wake-up scans all ids; iceoryx2's default of 255
 /// cost ~5 us per ping-pong round trip.
@@ -279,8 +284,10 @@ pub fn prefix_config(prefix: &str, options: &IpcOptions) -> Result<Config, Trans
     Ok(config)
 }
 
-/// The hot frame as it lies in shared memory: [`HotFrame`] (`#[repr(C)]`, six integers)
+/// A hot frame as a typed iceoryx2 sample: [`HotFrame`] (`#[repr(C)]`, six integers)
 /// under the iceoryx2 type name it has always had, so that `shared` needs no iceoryx2.
+/// The inbox carries hot frames as [`encode_hot`]'s bytes (one service for both kinds);
+/// this type is for raw iceoryx2 services of one frame type (the ping-pong example).
 #[repr(transparent)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct HotSample(pub HotFrame);
@@ -314,6 +321,42 @@ pub const FLAG_PROBE: u32 = 1;
 /// Internal answer to [`FLAG_PROBE`]: the receiver has connected its
 /// subscribers to every port of the prober and drained everything before it.
 pub const FLAG_PROBE_ACK: u32 = 2;
+/// An application's hot frame (the payload is [`encode_hot`]'s 32 bytes); a message
+/// with flags 0 is an application's control message.
+pub const FLAG_HOT: u32 = 4;
+/// Length of an encoded [`HotFrame`].
+pub const HOT_BYTES: usize = 32;
+
+/// A hot frame as the inbox carries it: its six fields, little-endian, in order.
+pub fn encode_hot(f: &HotFrame) -> [u8; HOT_BYTES] {
+    let mut b = [0u8; HOT_BYTES];
+    b[0..4].copy_from_slice(&f.kind.to_le_bytes());
+    b[4..8].copy_from_slice(&f.module.to_le_bytes());
+    b[8..12].copy_from_slice(&f.episode.to_le_bytes());
+    b[12..16].copy_from_slice(&f.step.to_le_bytes());
+    b[16..24].copy_from_slice(&f.a.to_le_bytes());
+    b[24..32].copy_from_slice(&f.b.to_le_bytes());
+    b
+}
+
+/// The frame [`encode_hot`] wrote, or `None` if `b` is not 32 bytes long.
+pub fn decode_hot(b: &[u8]) -> Option<HotFrame> {
+    let b: &[u8; HOT_BYTES] = b.try_into().ok()?;
+    let u32_at = |i: usize| u32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
+    let u64_at = |i: usize| {
+        let mut w = [0u8; 8];
+        w.copy_from_slice(&b[i..i + 8]);
+        u64::from_le_bytes(w)
+    };
+    Some(HotFrame {
+        kind: u32_at(0),
+        module: u32_at(4),
+        episode: u32_at(8),
+        step: u32_at(12),
+        a: u64_at(16),
+        b: u64_at(24),
+    })
+}
 
 fn peer_code(p: Peer) -> u32 {
     match p {
@@ -335,8 +378,8 @@ fn code_peer(code: u32) -> Peer {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct InboxLimits {
     pub senders: usize,
-    pub hot_buffer: usize,
-    pub ctrl_buffer: usize,
+    /// Messages one sender may have queued (hot and control together).
+    pub buffer: usize,
     pub max_publishers: usize,
     pub max_subscribers: usize,
     pub max_nodes: usize,
@@ -349,8 +392,7 @@ impl InboxLimits {
         let senders = layout.senders_to(owner).len();
         Self {
             senders,
-            hot_buffer: hot_buffer_size(senders),
-            ctrl_buffer: ctrl_buffer_size(senders),
+            buffer: hot_buffer_size(senders) + ctrl_buffer_size(senders),
             max_publishers: senders + SPARE_SENDERS,
             max_subscribers: INBOX_RECEIVERS,
             max_nodes: senders + SPARE_NODES,
@@ -360,11 +402,10 @@ impl InboxLimits {
     }
 }
 
-/// Service names of `owner`'s inbox: (hot, ctrl, wake).
-pub fn inbox_service_names(owner: Peer) -> (String, String, String) {
+/// Service names of `owner`'s inbox: (messages, wake).
+pub fn inbox_service_names(owner: Peer) -> (String, String) {
     (
-        format!("swarm/{owner}/hot"),
-        format!("swarm/{owner}/ctrl"),
+        format!("swarm/{owner}/inbox"),
         format!("swarm/{owner}/wake"),
     )
 }
@@ -470,13 +511,11 @@ fn event_transient(e: &EventOpenOrCreateError) -> bool {
     }
 }
 
-type HotService<S> = PubSubFactory<S, HotSample, MsgHeader>;
-type CtrlService<S> = PubSubFactory<S, [u8], MsgHeader>;
+type MailService<S> = PubSubFactory<S, [u8], MsgHeader>;
 type StateService<S> = PubSubFactory<S, [u8], ()>;
 
 struct InboxServices<S: Service> {
-    hot: HotService<S>,
-    ctrl: CtrlService<S>,
+    mail: MailService<S>,
     wake: EventFactory<S>,
 }
 
@@ -487,31 +526,16 @@ fn open_inbox_services<S: Service>(
     deadline: Instant,
 ) -> Result<InboxServices<S>, TransportError> {
     let lim = InboxLimits::of(layout, owner);
-    let (hot_n, ctrl_n, wake_n) = inbox_service_names(owner);
+    let (mail_n, wake_n) = inbox_service_names(owner);
 
-    let name = service_name(&hot_n)?;
-    let hot = retry(&hot_n, deadline, pubsub_transient, || {
-        node.service_builder(&name)
-            .publish_subscribe::<HotSample>()
-            .user_header::<MsgHeader>()
-            .enable_safe_overflow(false)
-            .history_size(0)
-            .subscriber_max_buffer_size(lim.hot_buffer)
-            .subscriber_max_borrowed_samples(BORROWED_SAMPLES)
-            .max_publishers(lim.max_publishers)
-            .max_subscribers(lim.max_subscribers)
-            .max_nodes(lim.max_nodes)
-            .open_or_create()
-    })?;
-
-    let name = service_name(&ctrl_n)?;
-    let ctrl = retry(&ctrl_n, deadline, pubsub_transient, || {
+    let name = service_name(&mail_n)?;
+    let mail = retry(&mail_n, deadline, pubsub_transient, || {
         node.service_builder(&name)
             .publish_subscribe::<[u8]>()
             .user_header::<MsgHeader>()
             .enable_safe_overflow(false)
             .history_size(0)
-            .subscriber_max_buffer_size(lim.ctrl_buffer)
+            .subscriber_max_buffer_size(lim.buffer)
             .subscriber_max_borrowed_samples(BORROWED_SAMPLES)
             .max_publishers(lim.max_publishers)
             .max_subscribers(lim.max_subscribers)
@@ -533,7 +557,7 @@ fn open_inbox_services<S: Service>(
             .disable_deadline()
             .open_or_create()
     })?;
-    Ok(InboxServices { hot, ctrl, wake })
+    Ok(InboxServices { mail, wake })
 }
 
 fn open_state_services<S: Service>(
@@ -624,8 +648,7 @@ fn wait_err(e: impl std::error::Error + Send + Sync + 'static) -> TransportError
 struct Outbox<S: Service> {
     /// The peer this outbox sends to.
     to: Peer,
-    hot: Publisher<S, HotSample, MsgHeader>,
-    ctrl: Publisher<S, [u8], MsgHeader>,
+    mail: Publisher<S, [u8], MsgHeader>,
     notifier: Notifier<S>,
     services: InboxServices<S>,
     next_seq: u64,
@@ -695,12 +718,12 @@ fn code_slot(agents: u32, code: u32) -> Option<usize> {
     peer_slot(agents, code_peer(code))
 }
 
-/// How many messages a drain takes at most from each subscriber: the number of
-/// notifications the consumed wake-up events count for it (see [`EVENT_HOT`]), or all
+/// How many messages a drain takes at most from the subscriber: the number of
+/// notifications the consumed wake-up events count (see [`EVENT_MSG`]), or all
 /// ([`u64::MAX`]).
 ///
 /// Why a bound loses nothing: a sender notifies once per delivered message, with the id
-/// of its subscriber, after the message is in it. So every notification consumed names a
+/// after the message is in our subscriber. So every notification consumed names a
 /// message already receivable; a drain that takes as many messages as it consumed
 /// notifications, or stops earlier because the subscriber is empty, has received at
 /// least as many messages as notifications were consumed, and every message not yet
@@ -710,25 +733,20 @@ fn code_slot(agents: u32, code: u32) -> Option<usize> {
 /// 70-agent swarm).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 struct Pending {
-    hot: u64,
-    ctrl: u64,
+    messages: u64,
 }
 
 impl Pending {
-    const BOTH: Pending = Pending {
-        hot: u64::MAX,
-        ctrl: u64::MAX,
-    };
+    const ALL: Pending = Pending { messages: u64::MAX };
 
     fn any(self) -> bool {
-        self.hot > 0 || self.ctrl > 0
+        self.messages > 0
     }
 
     fn add(&mut self, id: EventId, count: u64) {
         match id.as_value() {
-            EVENT_HOT => self.hot = self.hot.saturating_add(count),
-            EVENT_CTRL => self.ctrl = self.ctrl.saturating_add(count),
-            _ => *self = Pending::BOTH,
+            EVENT_MSG => self.messages = self.messages.saturating_add(count),
+            _ => *self = Pending::ALL,
         }
     }
 }
@@ -752,8 +770,7 @@ pub struct IpcTransport<S: Service = service::Ipc> {
     /// When a `recv` that finds messages looks at the termination flag next.
     next_termination_check: Instant,
     listener: Listener<S>,
-    hot_sub: Subscriber<S, HotSample, MsgHeader>,
-    ctrl_sub: Subscriber<S, [u8], MsgHeader>,
+    sub: Subscriber<S, [u8], MsgHeader>,
     /// By [`peer_slot`]: `Some` for every peer this endpoint sends to.
     outboxes: Vec<Option<Outbox<S>>>,
     state: Option<StateOutbox<S>>,
@@ -816,41 +833,28 @@ impl<S: Service> IpcTransport<S> {
         }
 
         let inbox = open_inbox_services(&node, layout, me, deadline)?;
-        let (hot_n, ctrl_n, wake_n) = inbox_service_names(me);
-        // Listener first: once a sender sees our subscribers, its
+        let (mail_n, wake_n) = inbox_service_names(me);
+        // Listener first: once a sender sees our subscriber, its
         // notifications must reach us.
         let listener = inbox
             .wake
             .listener_builder()
             .create()
             .map_err(|e| port_err(&wake_n, "listener", e))?;
-        let hot_sub = inbox
-            .hot
+        let sub = inbox
+            .mail
             .subscriber_builder()
             .create()
-            .map_err(|e| port_err(&hot_n, "subscriber", e))?;
-        let ctrl_sub = inbox
-            .ctrl
-            .subscriber_builder()
-            .create()
-            .map_err(|e| port_err(&ctrl_n, "subscriber", e))?;
+            .map_err(|e| port_err(&mail_n, "subscriber", e))?;
 
         let mut outboxes: Vec<Option<Outbox<S>>> =
             (0..layout.agents as usize + 2).map(|_| None).collect();
         for to in layout.destinations(me) {
             let services = open_inbox_services(&node, layout, to, deadline)?;
-            let (hot_n, ctrl_n, wake_n) = inbox_service_names(to);
-            let hot = services
-                .hot
-                .publisher_builder()
-                .max_loaned_samples(LOANED_SAMPLES)
-                .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-                .set_backpressure_handler(backpressure_handler(options.send_timeout))
-                .create()
-                .map_err(|e| port_err(&hot_n, "publisher", e))?;
-            let initial = layout.max_ctrl_bytes.min(INITIAL_CTRL_SLICE);
-            let ctrl = services
-                .ctrl
+            let (mail_n, wake_n) = inbox_service_names(to);
+            let initial = layout.max_ctrl_bytes.clamp(HOT_BYTES, INITIAL_CTRL_SLICE);
+            let mail = services
+                .mail
                 .publisher_builder()
                 .max_loaned_samples(LOANED_SAMPLES)
                 .initial_max_slice_len(initial)
@@ -862,7 +866,7 @@ impl<S: Service> IpcTransport<S> {
                 .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
                 .set_backpressure_handler(backpressure_handler(options.send_timeout))
                 .create()
-                .map_err(|e| port_err(&ctrl_n, "publisher", e))?;
+                .map_err(|e| port_err(&mail_n, "publisher", e))?;
             let notifier = services
                 .wake
                 .notifier_builder()
@@ -873,8 +877,7 @@ impl<S: Service> IpcTransport<S> {
                 peer_slot(layout.agents, to).ok_or(TransportError::UnknownPeer { peer: to })?;
             outboxes[slot] = Some(Outbox {
                 to,
-                hot,
-                ctrl,
+                mail,
                 notifier,
                 services,
                 next_seq: 0,
@@ -928,8 +931,7 @@ impl<S: Service> IpcTransport<S> {
             batch: Vec::new(),
             next_termination_check: Instant::now(),
             listener,
-            hot_sub,
-            ctrl_sub,
+            sub,
             outboxes,
             state,
             _inbox: inbox,
@@ -1007,7 +1009,7 @@ impl<S: Service> IpcTransport<S> {
             let recipients = attempt(ob, header)?;
             if recipients > 0 {
                 ob.delivered = true;
-                ob.app_delivered |= flags == 0;
+                ob.app_delivered |= flags == 0 || flags == FLAG_HOT;
                 ob.next_seq += 1;
                 return ob
                     .notifier
@@ -1019,8 +1021,7 @@ impl<S: Service> IpcTransport<S> {
                         source: Box::new(e),
                     });
             }
-            let receiver_exists = ob.services.hot.dynamic_config().number_of_subscribers() > 0
-                && ob.services.ctrl.dynamic_config().number_of_subscribers() > 0;
+            let receiver_exists = ob.services.mail.dynamic_config().number_of_subscribers() > 0;
             if !receiver_exists {
                 return Err(if ob.delivered {
                     TransportError::PeerGone { peer: to }
@@ -1045,13 +1046,13 @@ impl<S: Service> IpcTransport<S> {
         bytes: &[u8],
     ) -> Result<(), TransportError> {
         let waited = self.send_timeout;
-        self.send_with(to, flags, EventId::new(EVENT_CTRL), |ob, header| {
+        self.send_with(to, flags, EventId::new(EVENT_MSG), |ob, header| {
             let mut sample =
-                ob.ctrl
+                ob.mail
                     .loan_slice_uninit(bytes.len())
                     .map_err(|e| TransportError::Send {
                         to,
-                        what: "loan of a control sample",
+                        what: "loan of a sample",
                         source: Box::new(e),
                     })?;
             *sample.user_header_mut() = header;
@@ -1095,10 +1096,9 @@ impl<S: Service> IpcTransport<S> {
         if probes.is_empty() {
             return;
         }
-        // Connect to every port registered so far (the prober's ports were
+        // Connect to every port registered so far (the prober's port was
         // registered before it sent the probe), then answer.
-        let _ = self.hot_sub.update_connections();
-        let _ = self.ctrl_sub.update_connections();
+        let _ = self.sub.update_connections();
         for code in probes {
             let peer = code_peer(code);
             if self.outbox_ref(peer).is_none() {
@@ -1148,7 +1148,7 @@ impl<S: Service> IpcTransport<S> {
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
                 Err(e) => return Err(wait_err(e)),
             }
-            self.drain(Pending::BOTH)?;
+            self.drain(Pending::ALL)?;
         }
     }
 
@@ -1159,9 +1159,10 @@ impl<S: Service> IpcTransport<S> {
             from: self.me,
             to: peer,
         })?;
-        Ok(ob.services.hot.dynamic_config().number_of_subscribers() > 0
-            && ob.services.ctrl.dynamic_config().number_of_subscribers() > 0
-            && ob.services.wake.dynamic_config().number_of_listeners() > 0)
+        Ok(
+            ob.services.mail.dynamic_config().number_of_subscribers() > 0
+                && ob.services.wake.dynamic_config().number_of_listeners() > 0,
+        )
     }
 
     /// Copies everything delivered so far out of the subscribers `pending` names
@@ -1184,11 +1185,11 @@ impl<S: Service> IpcTransport<S> {
         if batch.is_empty() {
             return Ok(());
         }
-        // A gap in a sender's sequence means a message it sent earlier (on the
-        // other subscriber) is already delivered but was not visible when we
-        // drained that subscriber: drain both once more to pick it up.
+        // A gap in a sender's sequence means a message it sent earlier is already
+        // delivered but was not visible when we drained (one queue per sender keeps
+        // them in order, so this is a safeguard): drain fully once more.
         if self.has_gap(batch) {
-            self.drain_subscribers(batch, Pending::BOTH)?;
+            self.drain_subscribers(batch, Pending::ALL)?;
         }
         self.order_batch(batch);
         let agents = self.layout.agents;
@@ -1198,6 +1199,14 @@ impl<S: Service> IpcTransport<S> {
                 .set_expected(agents, h.sender, h.seq.wrapping_add(1));
             match h.flags {
                 0 => self.queue.push_back((code_peer(h.sender), m)),
+                FLAG_HOT => match m {
+                    Incoming::Hot(_) => self.queue.push_back((code_peer(h.sender), m)),
+                    Incoming::Ctrl(b) => tracing::warn!(
+                        len = b.len(),
+                        sender = h.sender,
+                        "hot frame of the wrong length dropped"
+                    ),
+                },
                 FLAG_PROBE => probes.push(h.sender),
                 FLAG_PROBE_ACK => acks.push(h.sender),
                 f => tracing::warn!(
@@ -1218,33 +1227,22 @@ impl<S: Service> IpcTransport<S> {
         batch: &mut Vec<(MsgHeader, Incoming)>,
         pending: Pending,
     ) -> Result<(), TransportError> {
-        let mut left = pending.hot;
+        let mut left = pending.messages;
         while left > 0 {
-            match self.hot_sub.receive() {
+            match self.sub.receive() {
                 Ok(Some(s)) => {
-                    batch.push((*s.user_header(), Incoming::Hot(s.payload().0)));
+                    let h = *s.user_header();
+                    let m = match (h.flags, decode_hot(s.payload())) {
+                        (FLAG_HOT, Some(f)) => Incoming::Hot(f),
+                        _ => Incoming::Ctrl(s.payload().to_vec()),
+                    };
+                    batch.push((h, m));
                     left -= 1;
                 }
                 Ok(None) => break,
                 Err(e) => {
                     return Err(TransportError::Receive {
                         what: format!("iceoryx2 service `{}`", inbox_service_names(self.me).0),
-                        source: Box::new(e),
-                    })
-                }
-            }
-        }
-        let mut left = pending.ctrl;
-        while left > 0 {
-            match self.ctrl_sub.receive() {
-                Ok(Some(s)) => {
-                    batch.push((*s.user_header(), Incoming::Ctrl(s.payload().to_vec())));
-                    left -= 1;
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    return Err(TransportError::Receive {
-                        what: format!("iceoryx2 service `{}`", inbox_service_names(self.me).1),
                         source: Box::new(e),
                     })
                 }
@@ -1345,7 +1343,7 @@ impl<S: Service> IpcTransport<S> {
         let mut pending = Pending::default();
         match self.listener.try_wait(|e| pending.add(e.id, e.count)) {
             Ok(_) => Ok(pending),
-            Err(ListenerWaitError::InterruptSignal) => Ok(Pending::BOTH),
+            Err(ListenerWaitError::InterruptSignal) => Ok(Pending::ALL),
             Err(e) => Err(wait_err(e)),
         }
     }
@@ -1357,19 +1355,7 @@ impl<S: Service> Transport for IpcTransport<S> {
     }
 
     fn send_hot(&mut self, to: Peer, frame: &HotFrame) -> Result<(), TransportError> {
-        let waited = self.send_timeout;
-        self.send_with(to, 0, EventId::new(EVENT_HOT), |ob, header| {
-            let mut sample = ob.hot.loan_uninit().map_err(|e| TransportError::Send {
-                to,
-                what: "loan of a hot sample",
-                source: Box::new(e),
-            })?;
-            *sample.user_header_mut() = header;
-            sample
-                .write_payload(HotSample(*frame))
-                .send()
-                .map_err(|e| Self::map_send_err(to, waited, e))
-        })?;
+        self.send_ctrl_flagged(to, FLAG_HOT, &encode_hot(frame))?;
         self.probe_once(to);
         Ok(())
     }
@@ -1387,7 +1373,7 @@ impl<S: Service> Transport for IpcTransport<S> {
         Ok(())
     }
 
-    /// Consumes the pending wake-up events, then drains both subscribers whatever the
+    /// Consumes the pending wake-up events, then drains the subscriber whatever the
     /// events named (a poll is no hot path; it finds what a lost notification left).
     fn try_recv(&mut self) -> Result<Option<Incoming>, TransportError> {
         self.last_sender = None;
@@ -1396,7 +1382,7 @@ impl<S: Service> Transport for IpcTransport<S> {
         }
         self.connect_state_watchers();
         self.consume_wakeups()?;
-        self.drain(Pending::BOTH)?;
+        self.drain(Pending::ALL)?;
         Ok(self.pop_queued())
     }
 
@@ -1407,15 +1393,15 @@ impl<S: Service> Transport for IpcTransport<S> {
             return Ok(Some(m));
         }
         self.connect_state_watchers();
-        // Consume the pending wake-up events, then drain the subscribers they name
-        // (every sender notifies after its message is in our subscriber, with the id
-        // of that subscriber; see [`Pending`]): a message whose event comes after the
+        // Consume the pending wake-up events, then take as many messages as they
+        // count (every sender notifies after its message is in our subscriber; see
+        // [`Pending`]): a message whose event comes after the
         // consume leaves a pending event, so the wait below returns at once.
         // Consuming first, then draining, is what makes skipping the drain safe: in a
         // request/response pattern the answer is usually not there yet, and a drain
         // without an event would look at every sender's connection for nothing
         // (iceoryx2's receive scans all of them). A wait that ends without an event
-        // (its slice is over, or a signal interrupted it) drains both subscribers
+        // (its slice is over, or a signal interrupted it) drains the subscriber
         // fully, so even a message whose notification was lost is found within a
         // slice. The clock is read once per wait, not before a message found without
         // one: the deadline counts from the first wait (a drain's microseconds later
@@ -1428,7 +1414,7 @@ impl<S: Service> Transport for IpcTransport<S> {
         let mut drained_all = false;
         loop {
             if pending.any() {
-                drained_all |= pending == Pending::BOTH;
+                drained_all |= pending == Pending::ALL;
                 self.drain(pending)?;
                 if let Some(m) = self.pop_queued() {
                     return Ok(Some(m));
@@ -1446,7 +1432,7 @@ impl<S: Service> Transport for IpcTransport<S> {
                     return Ok(None);
                 }
                 // Time is up (or was zero): one full look before saying "nothing".
-                pending = Pending::BOTH;
+                pending = Pending::ALL;
                 continue;
             }
             let slice = if handle_signals {
@@ -1463,7 +1449,7 @@ impl<S: Service> Transport for IpcTransport<S> {
             {
                 Ok(_) if pending.any() => force_termination_check = false,
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => {
-                    pending = Pending::BOTH;
+                    pending = Pending::ALL;
                     force_termination_check = true;
                 }
                 Err(e) => return Err(wait_err(e)),
@@ -1884,6 +1870,7 @@ pub fn remove_prefix_resources(prefix: &str) -> Result<usize, TransportError> {
         .to_string();
     let node_dir = Path::new(&node_dir);
     let mut removed = 0;
+    let mut last_parent: Option<PathBuf> = None;
     for path in prefix_resources(prefix)? {
         let r = if path.is_dir() {
             std::fs::remove_dir_all(&path)
@@ -1901,11 +1888,21 @@ pub fn remove_prefix_resources(prefix: &str) -> Result<usize, TransportError> {
             }
         }
         // A node's files live in `nodes/<node id>/` (the directory itself is
-        // not prefixed): drop the directory once it is empty.
-        if let Some(parent) = path.parent() {
-            if parent.parent() == Some(node_dir) {
-                let _ = std::fs::remove_dir(parent);
+        // not prefixed; they are listed together): drop the directory once the
+        // listing moved past it (one attempt per directory, not per file).
+        let parent = path.parent().map(Path::to_path_buf);
+        if parent != last_parent {
+            if let Some(done) = last_parent.take() {
+                if done.parent() == Some(node_dir) {
+                    let _ = std::fs::remove_dir(&done);
+                }
             }
+            last_parent = parent;
+        }
+    }
+    if let Some(done) = last_parent {
+        if done.parent() == Some(node_dir) {
+            let _ = std::fs::remove_dir(&done);
         }
     }
     if removed > 0 {
@@ -1958,6 +1955,7 @@ mod tests {
     }
 
     impl shared::transport::contract::Fabric for IpcFabric {
+        const SHARED_ROOM: bool = true;
         type T = IpcTransport;
         type W = StateWatcher;
         type Guard = Cleanup;
@@ -1987,6 +1985,23 @@ mod tests {
 
     mod contract {
         shared::contract_tests!(super::IpcFabric, shared::transport::unique_run_id);
+    }
+
+    #[test]
+    fn hot_frames_round_trip_through_their_bytes() {
+        let f = HotFrame {
+            kind: 7,
+            module: u32::MAX,
+            episode: 3,
+            step: 0x0102_0304,
+            a: u64::MAX - 5,
+            b: 0x1122_3344_5566_7788,
+        };
+        let b = encode_hot(&f);
+        assert_eq!(decode_hot(&b), Some(f));
+        assert_eq!(&b[12..16], &[4, 3, 2, 1]);
+        assert_eq!(decode_hot(&b[..31]), None);
+        assert_eq!(decode_hot(&[0u8; 33]), None);
     }
 
     #[test]

@@ -42,6 +42,8 @@ pub struct Driver<T, N> {
     pub(super) events: Vec<String>,
     /// The user asked us to stop.
     pub(super) interrupted: bool,
+    /// When the user first asked (see [`super::inbox::STOP_GRACE`]).
+    pub(super) interrupted_at: Option<std::time::Instant>,
     /// Control messages refused (undecodable, or in another process's name).
     pub(super) refused: u64,
     /// Requests the world-server refused so far (its last `EpisodeDone`).
@@ -77,6 +79,7 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
             opts: opts.clone(),
             events: Vec::new(),
             interrupted: false,
+            interrupted_at: None,
             refused: 0,
             world_refused: 0,
             last_checkpoint: None,
@@ -164,6 +167,14 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
 
     /// Tells everyone to stop, whatever happened: every node hears it that can (a failed
     /// send to one is logged and does not keep the others from hearing it).
+    /// Kills every node at once (a run asked to stop: see `run::drive`).
+    pub(super) fn kill_all(&mut self) {
+        for i in 0..self.roster.agents {
+            self.nodes.kill(Peer::Agent(i));
+        }
+        self.nodes.kill(Peer::World);
+    }
+
     pub(super) fn shutdown_all(&mut self) {
         if let Err(e) = self.tell_world(&CoordinatorToWorld::Shutdown) {
             tracing::debug!(error = %format!("{e:#}"), "shutdown not delivered to the world-server");

@@ -30,6 +30,19 @@ impl Up {
     }
 }
 
+/// How long a run asked to stop (SIGINT, SIGTERM) may go on to finish the episode under
+/// way and take its checkpoint: a small swarm does both within milliseconds and stops
+/// cleanly, as before; a large one (an episode of seconds at 1,000 agents) stops in the
+/// middle of it, its state being the last checkpoint's (`--resume` goes on from there).
+/// A second signal stops at once.
+pub(super) const STOP_GRACE: Duration = Duration::from_millis(250);
+
+/// The user asked the run to stop and it could not finish the episode under way (or its
+/// checkpoint) within [`STOP_GRACE`].
+#[derive(Debug, thiserror::Error)]
+#[error("interrupted (SIGINT or SIGTERM): the episode under way was not finished")]
+pub(super) struct Interrupted;
+
 /// The world-server ended while the run needed it (a run whose world-server may be
 /// restarted rolls back to its last checkpoint: `world_restart.rs`).
 #[derive(Debug, thiserror::Error)]
@@ -48,8 +61,15 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
             while let Some(ev) = self.nodes.next_event() {
                 match ev {
                     NodeEvent::Interrupted => {
-                        tracing::warn!("interrupted: stopping after this episode");
                         self.interrupted = true;
+                        if self.interrupted_at.is_some() {
+                            tracing::warn!("interrupted again: stopping now");
+                            bail!(Interrupted);
+                        }
+                        tracing::warn!(
+                            "interrupted: stopping after this episode if it ends within {STOP_GRACE:?}, else now"
+                        );
+                        self.interrupted_at = Some(Instant::now());
                     }
                     NodeEvent::Exited {
                         who: Peer::Agent(i),
@@ -80,6 +100,12 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
                         bail!("{who} exited unexpectedly ({status}) while the coordinator waited for {what}; the run can be continued with --resume");
                     }
                 }
+            }
+            if self
+                .interrupted_at
+                .is_some_and(|t| t.elapsed() >= STOP_GRACE)
+            {
+                bail!(Interrupted);
             }
             let msg = self.t.recv(Duration::from_millis(20))?;
             if let Some(up) = self.heartbeat(msg.is_none()) {

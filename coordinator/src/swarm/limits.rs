@@ -3,21 +3,24 @@
 //! once with a sentence naming the limit and the option, not found out by a process that
 //! fails half-way through a thousand agents' start-up.
 //!
-//! The biggest user of each resource is the world-server (the coordinator a little
-//! less): it holds, per agent, the agent's three inbox services, its ports and their
-//! connections, and iceoryx2 keeps a descriptor open for every shared-memory segment it
-//! maps: 26 descriptors and 16 mappings per agent at 300 agents
-//! (docs/results/scale-diagnosis.txt). The children inherit the coordinator's descriptor
-//! limit.
+//! The biggest users of each resource are the coordinator and the world-server: each
+//! holds, per agent, the agent's inbox services (two), its ports and their connections,
+//! and iceoryx2 keeps a descriptor open for every file and shared-memory segment it
+//! maps. Measured at 100 agents (docs/results/scale-diagnosis.txt, section 7): the
+//! coordinator 14.4 descriptors and 11.6 mappings per agent, the world-server 13.4 and
+//! 11.5 (26 descriptors per agent before the inbox's hot and control services became
+//! one). The children inherit the coordinator's descriptor limit.
 
 use anyhow::{bail, Result};
 
-/// Open files the world-server needs per agent (measured: 7,863 at 300 agents, 26.2 per
-/// agent: per agent 6 service files, 6 port tags, 6 data segments, 4 connections, 3
-/// dynamic configs and an event, each held open by iceoryx2).
-pub const FILES_PER_AGENT: u64 = 27;
-/// Memory mappings the world-server needs per agent (measured: 4,862 at 300 agents).
-pub const MAPS_PER_AGENT: u64 = 20;
+/// Open files the coordinator (and a little fewer the world-server) needs per agent
+/// (measured: 1,439 at 100 agents; per agent 4 data segments, 2 service files, 2 port
+/// tags, 2 dynamic configs, 2 connections, an event and a process descriptor, each held
+/// open).
+pub const FILES_PER_AGENT: u64 = 15;
+/// Memory mappings the coordinator or the world-server needs per agent (measured: 1,159
+/// and 1,151 at 100 agents).
+pub const MAPS_PER_AGENT: u64 = 14;
 /// Files and mappings besides the agents' (binaries, libraries, logs, the runtime).
 const BASE: u64 = 1024;
 
@@ -33,7 +36,7 @@ pub fn check(agents: u32) -> Result<()> {
         let maps = BASE + MAPS_PER_AGENT * n;
         if maps > max {
             bail!(
-                "{agents} agents need about {maps} memory mappings in the world-server ({MAPS_PER_AGENT} per agent), but this machine allows {max} (vm.max_map_count): raise it (sysctl -w vm.max_map_count={maps}) or run fewer --modules"
+                "{agents} agents need about {maps} memory mappings in the coordinator and in the world-server ({MAPS_PER_AGENT} per agent), but this machine allows {max} (vm.max_map_count): raise it (sysctl -w vm.max_map_count={maps}) or run fewer --modules"
             );
         }
     }
@@ -94,7 +97,7 @@ fn raise_open_files(files: u64, agents: u32) -> Result<()> {
         }
     }
     bail!(
-        "{agents} agents need about {files} open files in the world-server ({FILES_PER_AGENT} per agent), but this machine allows {hard} (ulimit -n, RLIMIT_NOFILE; raising it needs root): raise it (ulimit -Hn {files}) or run fewer --modules"
+        "{agents} agents need about {files} open files in the coordinator and in the world-server ({FILES_PER_AGENT} per agent), but this machine allows {hard} (ulimit -n, RLIMIT_NOFILE; raising it needs root): raise it (ulimit -Hn {files}) or run fewer --modules"
     )
 }
 

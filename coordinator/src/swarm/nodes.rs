@@ -52,6 +52,12 @@ pub trait Nodes {
     fn last_words(&self, _who: Peer) -> Option<String> {
         None
     }
+    /// Whether the user asked the run to stop, without taking an event (for loops that
+    /// must leave the events to [`Nodes::next_event`]'s reader, e.g. the start-up's
+    /// spawns).
+    fn interrupt_requested(&self) -> bool {
+        false
+    }
     /// Waits up to `grace` for every node to end on its own, then stops the rest.
     fn finish(self, grace: Duration)
     where
@@ -199,6 +205,10 @@ impl Nodes for ProcessNodes {
         let text = std::fs::read_to_string(self.log_path(who, label)).ok()?;
         let line = text.lines().rev().find(|l| !l.trim().is_empty())?;
         Some(line.trim().to_string())
+    }
+
+    fn interrupt_requested(&self) -> bool {
+        self.sup.interrupt_requested()
     }
 
     fn finish(self, grace: Duration) {

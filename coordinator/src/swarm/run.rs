@@ -122,7 +122,14 @@ pub(super) fn run_swarm_ipc(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) 
         }
         Err(e) => tracing::warn!(error = %e, "cleanup of the run id's stale files failed"),
     }
-    let t: IpcTransport = IpcTransport::open(&layout, Peer::Coordinator, &IpcOptions::default())
+    // No linger: the coordinator closes its endpoint only after every process of the run
+    // is gone, so nobody is left to receive what it sent last (with the default it waited
+    // a second for the confirmations of killed peers).
+    let ipc_options = IpcOptions {
+        linger: Duration::ZERO,
+        ..IpcOptions::default()
+    };
+    let t: IpcTransport = IpcTransport::open(&layout, Peer::Coordinator, &ipc_options)
         .context("opening the coordinator's endpoint")?;
     let common = vec![
         "--run-id".to_string(),
@@ -153,7 +160,7 @@ pub(super) fn run_swarm_ipc(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) 
     };
     let result = ProcessNodes::new(launch).and_then(|nodes| drive(&prep, cfg, dir, opts, t, nodes));
     match ipc::remove_run_resources(&layout) {
-        Ok(k) => tracing::debug!(removed = k, "run resources removed"),
+        Ok(k) => tracing::debug!(removed = k, "the run's files removed"),
         Err(e) => tracing::warn!(error = %e, "could not remove the run's resources"),
     }
     result
@@ -185,7 +192,13 @@ fn drive<T: Transport, N: Nodes>(
 ) -> Result<Summary> {
     let mut d = Driver::new(t, nodes, cfg, prep.agents, opts);
     let result = start_and_run(&mut d, prep, dir, opts);
-    d.shutdown_all();
+    // Asked to stop: nobody is told (a thousand messages to processes about to be killed).
+    if !d.interrupted {
+        d.shutdown_all();
+    } else {
+        d.kill_all();
+    }
+    tracing::debug!("run over; stopping the nodes");
     if let Err(e) = d.traffic.write(dir) {
         tracing::warn!(error = %format!("{e:#}"), "messages.csv not written");
     }
@@ -202,9 +215,25 @@ fn drive<T: Transport, N: Nodes>(
             dir.path("logs/world.log").display()
         );
     }
-    let Driver { t, nodes, .. } = d;
-    nodes.finish(Duration::from_secs(5));
-    drop(t);
+    let Driver {
+        t,
+        nodes,
+        interrupted,
+        ..
+    } = d;
+    if interrupted {
+        // Asked to stop: the nodes have nothing left to save (the run's state is in its
+        // last checkpoint), so they were killed, all at once, rather than told (a
+        // thousand agents closing their endpoints one after the other on a busy machine
+        // took seconds); the endpoint closes while the kernel ends them.
+        drop(t);
+        tracing::debug!("endpoint closed");
+        nodes.finish(Duration::ZERO);
+    } else {
+        nodes.finish(Duration::from_secs(5));
+        drop(t);
+    }
+    tracing::debug!("nodes gone");
     result
 }
 
@@ -267,6 +296,11 @@ pub(super) fn bring_up<T: Transport, N: Nodes>(
     d.nodes.start(Peer::World, label)?;
     let first: Vec<u32> = d.living().collect();
     for &i in &first {
+        // A thousand spawns take seconds: a stop asked meanwhile is heard at once.
+        if d.nodes.interrupt_requested() {
+            d.interrupted = true;
+            anyhow::bail!(super::inbox::Interrupted);
+        }
         d.nodes.start(Peer::Agent(i), label)?;
     }
     d.register(true, &first, d.opts.start_timeout)?;

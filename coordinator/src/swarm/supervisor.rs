@@ -7,7 +7,8 @@ use shared::transport::Peer;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
-use std::sync::mpsc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
 use std::time::Duration;
 
 /// How long [`Supervisor::finish`] lets an agent close its endpoint before it kills it.
@@ -34,6 +35,9 @@ pub struct Supervisor {
     events_tx: mpsc::Sender<Event>,
     pub events: mpsc::Receiver<Event>,
     done: HashMap<Peer, tokio::sync::oneshot::Receiver<()>>,
+    /// Set with [`Event::Interrupted`]: a loop that must not take the events (the
+    /// start-up's spawns) can look at it.
+    interrupted: Arc<AtomicBool>,
 }
 
 /// Where the workspace's binaries are: `SRMR_BIN_DIR`, or beside the running coordinator.
@@ -55,6 +59,8 @@ impl Supervisor {
             .context("starting the supervisor runtime")?;
         let (events_tx, events) = mpsc::channel();
         let tx = events_tx.clone();
+        let interrupted = Arc::new(AtomicBool::new(false));
+        let flag = interrupted.clone();
         rt.spawn(async move {
             let mut term =
                 match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
@@ -64,11 +70,17 @@ impl Supervisor {
                         return;
                     }
                 };
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
+            // Every signal is news: a second one makes the run stop at once.
+            loop {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+                flag.store(true, Ordering::SeqCst);
+                if tx.send(Event::Interrupted).is_err() {
+                    return;
+                }
             }
-            let _ = tx.send(Event::Interrupted);
         });
         Ok(Supervisor {
             rt,
@@ -76,7 +88,13 @@ impl Supervisor {
             events_tx,
             events,
             done: HashMap::new(),
+            interrupted,
         })
+    }
+
+    /// Whether the user asked us to stop (SIGINT or SIGTERM) at some point.
+    pub fn interrupt_requested(&self) -> bool {
+        self.interrupted.load(Ordering::SeqCst)
     }
 
     /// Starts `program args` as peer `who`, in its own process group (so a Ctrl-C in the
@@ -245,7 +263,8 @@ impl Supervisor {
                 .filter(|(w, _)| !matches!(w, Peer::Agent(_)))
                 .map(|(w, _)| w.to_string())
                 .collect();
-            if !names.is_empty() {
+            // (With no grace, the caller wants them killed: no news.)
+            if !names.is_empty() && !grace.is_zero() {
                 tracing::warn!(who = names.join(" "), "did not exit in time; killing it");
             }
             for (who, _) in &late {

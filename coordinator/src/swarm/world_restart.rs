@@ -114,7 +114,10 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
                     } if self.nodes.instance(Peer::Agent(i)) == Some(instance) => {
                         left.retain(|&j| j != i);
                     }
-                    NodeEvent::Interrupted => self.interrupted = true,
+                    NodeEvent::Interrupted => {
+                        self.interrupted = true;
+                        self.interrupted_at.get_or_insert_with(Instant::now);
+                    }
                     _ => {}
                 }
             }

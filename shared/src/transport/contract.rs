@@ -36,6 +36,12 @@ pub trait Fabric: Clone + Send + 'static {
     /// observer holds) then hold within a few seconds instead of at once; a network
     /// backend tests the exact bound of its observers' buffers itself.
     const SYNCHRONOUS: bool = true;
+    /// Whether a sender's hot frames and control messages share one queue at the
+    /// receiver, of [`super::hot_buffer_size`] + [`super::ctrl_buffer_size`] messages in
+    /// the order sent (the iceoryx2 backend: one service per inbox, since every service
+    /// costs each of its users descriptors), rather than a queue each (then control
+    /// messages keep their room however many hot frames wait).
+    const SHARED_ROOM: bool = false;
 }
 
 /// `cond` holds now (a synchronous backend), or within [`WAIT`] (see
@@ -348,7 +354,8 @@ pub fn absent_and_gone_peers<F: Fabric>(run_id: fn(&str) -> String) {
 
 /// A full inbox makes the sender wait up to its send timeout, then fail with
 /// `ReceiverFull`; nothing is dropped or overwritten, control messages have their own
-/// room, and once the receiver took its messages there is room again.
+/// room (or share the hot frames', [`Fabric::SHARED_ROOM`]), and once the receiver took
+/// its messages there is room again.
 pub fn full_inbox_fails_after_the_send_timeout<F: Fabric>(run_id: fn(&str) -> String) {
     full_inbox::<F>(run_id, true);
 }
@@ -366,9 +373,19 @@ pub fn full_inbox<F: Fabric>(run_id: fn(&str) -> String, polled: bool) {
         agent.send_hot(Peer::World, &frame(0)).expect("send");
         assert!(world.recv(WAIT).expect("recv").is_some());
     }
-    let room = super::hot_buffer_size(l.senders_to(Peer::World).len());
+    let senders = l.senders_to(Peer::World).len();
+    // A shared queue also holds what the backend sends for itself: the iceoryx2
+    // backend's connection probe, which waits there until the receiver's first receive.
+    let room = super::hot_buffer_size(senders)
+        + if F::SHARED_ROOM {
+            super::ctrl_buffer_size(senders) - usize::from(!polled)
+        } else {
+            0
+        };
     for i in 0..room {
-        agent.send_hot(Peer::World, &frame(i as u32)).expect("send");
+        if let Err(e) = agent.send_hot(Peer::World, &frame(i as u32)) {
+            panic!("send {i} of {room}: {e}");
+        }
     }
     let t0 = Instant::now();
     let err = agent
@@ -385,7 +402,14 @@ pub fn full_inbox<F: Fabric>(run_id: fn(&str) -> String, polled: bool) {
         "{err}"
     );
     assert!(t0.elapsed() >= Duration::from_millis(50));
-    agent.send_ctrl(Peer::World, b"still room").expect("send");
+    if F::SHARED_ROOM {
+        let err = agent
+            .send_ctrl(Peer::World, b"no room")
+            .expect_err("the shared queue is full");
+        assert!(matches!(err, TransportError::ReceiverFull { .. }), "{err}");
+    } else {
+        agent.send_ctrl(Peer::World, b"still room").expect("send");
+    }
     let mut got = Vec::new();
     // (a network backend's messages may still be on their way)
     let patience = if F::SYNCHRONOUS {
@@ -396,14 +420,16 @@ pub fn full_inbox<F: Fabric>(run_id: fn(&str) -> String, polled: bool) {
     while let Some(m) = world.recv(patience).expect("recv") {
         got.push(m);
     }
-    assert_eq!(got.len(), room + 1);
+    assert_eq!(got.len(), room + usize::from(!F::SHARED_ROOM));
     assert_eq!(
         got[..room],
         (0..room as u32)
             .map(|i| Incoming::Hot(frame(i)))
             .collect::<Vec<_>>()[..]
     );
-    assert_eq!(got.last(), Some(&Incoming::Ctrl(b"still room".to_vec())));
+    if !F::SHARED_ROOM {
+        assert_eq!(got.last(), Some(&Incoming::Ctrl(b"still room".to_vec())));
+    }
     agent
         .send_hot(Peer::World, &frame(1000))
         .expect("room again");
