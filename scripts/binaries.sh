@@ -30,6 +30,13 @@ fi
 if [ "${SRMR_ALL_TARGETS:-0}" = 1 ]; then
     srmr_features+=(--workspace --all-targets)
 fi
+# The variables cargo sets for a package's build or test process (CARGO_MANIFEST_DIR,
+# CARGO_PKG_NAME, ...) must not reach this build: some build scripts (ring's, under Zenoh)
+# watch them, so a build from inside a cargo test or `cargo run` would see them "changed",
+# rebuild half of Zenoh and relink every binary under the processes still using them.
+srmr_cargo_vars=$(env | sed -n 's/^\(CARGO_PKG_[A-Z_]*\|CARGO_MANIFEST_[A-Z_]*\|CARGO_CRATE_NAME\|CARGO_BIN_NAME\|CARGO_PRIMARY_PACKAGE\|CARGO_TARGET_TMPDIR\)=.*/\1/p')
+# shellcheck disable=SC2086
+[ -z "$srmr_cargo_vars" ] || unset $srmr_cargo_vars
 cargo build --release --quiet --manifest-path "$srmr_root/Cargo.toml" "${srmr_features[@]}"
 bins="$(cargo metadata --format-version 1 --no-deps --manifest-path "$srmr_root/Cargo.toml" |
     sed -n 's/.*"target_directory":"\([^"]*\)".*/\1/p')/release"
