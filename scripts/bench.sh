@@ -286,11 +286,65 @@ bench_scale() {
     done
 }
 
+# Stopping at 1,000 agents (issue 23): a swarm asked to stop (SIGTERM or SIGINT to the
+# coordinator, during start-up or after its second episode) or whose coordinator is
+# SIGKILLed; the time from the signal until no process and no shared-memory file of the
+# run is left.
+bench_stop() {
+    local n=1000 sig when d c rid t0 procs files
+    echo
+    echo "== scale: stopping $n agents (signal to the coordinator; until no process and no /dev/shm file of the run)"
+    for sig_when in "TERM start" "TERM episode" "INT episode" "KILL episode"; do
+        read -r sig when <<<"$sig_when"
+        d=$OUT/stop-$sig-$when
+        rm -rf "$d"
+        "$B/coordinator" swarm --modules "$n" --episodes 100000 --seed 1 --out "$d" >"$d.log" 2>&1 &
+        c=$!
+        if [ "$when" = start ]; then
+            while kill -0 "$c" 2>/dev/null && [ "$(pgrep -P "$c" -x agent | wc -l)" -lt $((n / 2)) ]; do sleep 0.05; done
+        else
+            while kill -0 "$c" 2>/dev/null && ! { [ -f "$d/curve.csv" ] && [ "$(wc -l <"$d/curve.csv")" -ge 3 ]; }; do sleep 0.05; done
+        fi
+        rid=$(cat "$d/run-id" 2>/dev/null)
+        t0=$(date +%s%N)
+        kill -"$sig" "$c" 2>/dev/null
+        while :; do
+            procs=$(pgrep -f -- "${rid:-no-run-id}" | wc -l)
+            files=$(find /dev/shm -maxdepth 1 -name "rl-${rid:0:16}*" 2>/dev/null | wc -l)
+            if [ "$procs" = 0 ] && [ "$files" = 0 ] && ! kill -0 "$c" 2>/dev/null; then break; fi
+            sleep 0.05
+        done
+        wait "$c" 2>/dev/null
+        awk -v t="$(( $(date +%s%N) - t0 ))" -v s="$sig" -v w="$when" -v l="$(load)" \
+            'BEGIN{printf "  SIG%-4s during %-8s gone in %5.2f s   load %s\n", s, (w == "start" ? "start-up" : "episodes"), t/1e9, l}'
+    done
+}
+
+# 300 agents beside two busy loops (issue 23): completes, no agent failed, curve = engine.
+bench_busy() {
+    local d=$OUT/busy300 l y1 y2 rc same=differs
+    echo
+    echo "== scale: 300 agents, 10 episodes, beside two busy loops"
+    rm -rf "$d" "$d-engine"
+    yes >/dev/null & y1=$!
+    yes >/dev/null & y2=$!
+    sleep 1
+    l=$(load)
+    rc=0
+    "$B/coordinator" swarm --modules 300 --episodes 10 --seed 1 --out "$d" >"$d.log" 2>&1 || rc=$?
+    kill "$y1" "$y2"
+    "$B/coordinator" train --modules 300 --episodes 10 --seed 1 --out "$d-engine" >/dev/null 2>&1
+    cmp -s "$d/curve.csv" "$d-engine/curve.csv" && same="= engine"
+    echo "  exit $rc, $(grep -c 'failed (' "$d.log") agents failed, curve $same, load $l at start"
+}
+
 if [ "${1:-}" = scale ]; then
     echo "load average at start: $(cut -d" " -f1-3 /proc/loadavg)"
     cargo build --release --workspace --bins -q
     load() { cut -d" " -f1 /proc/loadavg; }
     bench_scale
+    bench_stop
+    bench_busy
     exit 0
 fi
 
