@@ -10,7 +10,7 @@
 #   scripts/bench.sh checkpoints     # only the checkpoints' cost over the run's length
 #   scripts/bench.sh transport       # only the swarm over iceoryx2 against Zenoh
 #   scripts/bench.sh against DIR     # this build's swarm against another build's (DIR: its target/release)
-#   scripts/bench.sh rounds          # only the three ways to play a synchronous round (--rounds)
+#   scripts/bench.sh rounds          # only the two settings of a synchronous round (--rounds)
 #   scripts/bench.sh scale           # only the swarm at 6, 70, 300 and 1,000 agents and the engine at 10^4-10^6
 #
 # Builds with CARGO_TARGET_DIR (default: target). Writes its raw outputs to
@@ -102,7 +102,7 @@ bench_transport() {
         done
     done
     echo "  vs iceoryx2: episodes/s over iceoryx2 on one core's. Both carry the same protocol's messages"
-    echo "  (per turn YourTurn and Act; per episode the control messages); Zenoh adds its own (the first"
+    echo "  (per look a Look and a Plan; per episode the control messages); Zenoh adds its own (the first"
     echo "  send's match, credit queries when an inbox fills), not counted here."
 }
 
@@ -149,10 +149,10 @@ bench_against() {
     echo "  (every pair's ratio: $OUT/against.txt)"
 }
 
-# The three ways to play a synchronous round (issue 14: fewer wake-ups per round):
-# the same synchronous swarm (pooled GAPS, T = 50, --seed 1) with `--rounds turns`,
-# `batched` and `plans` in turn, triple by triple, at 6, 20 and 70 agents, on one core and
-# spread; episodes/s from the run's own clock (timings.csv); the curves must be equal;
+# The two settings of a synchronous round (issue 14: fewer wake-ups per round; batched
+# rounds went in issue 22): the same synchronous swarm (pooled GAPS, T = 50, --seed 1)
+# with `--rounds turns` and `plans` in turn, pair by pair, at 6, 20 and 70 agents, on one
+# core and spread; episodes/s from the run's own clock (timings.csv); the curves must be equal;
 # the world's frames for the turns per turn (messages.csv's turn_frames over the turns).
 bench_rounds() {
     local reps=3 n place p d r l
@@ -160,27 +160,27 @@ bench_rounds() {
     declare -A EP=([6]=600 [20]=150 [70]=30)
     [ "$QUICK" = 1 ] && EP=([6]=200 [20]=40 [70]=10)
     echo
-    echo "== synchronous rounds: turns, batched and plans (episodes/s; medians of $reps runs of each, in turn)"
+    echo "== synchronous rounds: turns and plans (episodes/s; medians of $reps runs of each, in turn)"
     printf '%9s %7s %9s %8s %11s %10s %14s %6s\n' placement agents episodes rounds episodes/s "vs turns" "frames/turn" load
     for place in one-core spread; do
         for n in 6 20 70; do
             declare -A RATE=() RATIO=()
             l=$(load)
             for p in $(seq 1 "$reps"); do
-                for r in turns batched plans; do
+                for r in turns plans; do
                     d=$OUT/rounds$n-$place-$r
                     rm -rf "$d"
                     "$B/coordinator" swarm --modules "$n" --episodes "${EP[$n]}" --seed 1 --placement "$place" --rounds "$r" --out "$d" >"$d.log" 2>&1
                     RATE[$r]+="$(awk -F, '$1=="per_episode"{print 1/$2}' "$d/timings.csv") "
                 done
-                for r in batched plans; do
+                for r in plans; do
                     cmp -s "$OUT/rounds$n-$place-turns/curve.csv" "$OUT/rounds$n-$place-$r/curve.csv" ||
                         echo "  !! the curves of turns and $r differ at $n agents ($place)"
                     RATIO[$r]+="$(awk -F, '$1=="per_episode"{print 1/$2}' "$OUT/rounds$n-$place-$r/timings.csv" |
                         awk -v t="$(awk -F, '$1=="per_episode"{print 1/$2}' "$OUT/rounds$n-$place-turns/timings.csv")" '{print $1/t}') "
                 done
             done
-            for r in turns batched plans; do
+            for r in turns plans; do
                 local per ratio=1
                 per=$(awk -F, -v n="$n" -v e="${EP[$n]}" 'NR>1{f+=$6} END{printf "%.3f", f/(n*e*50)}' "$OUT/rounds$n-$place-$r/messages.csv")
                 [ "$r" != turns ] && ratio=$(echo "${RATIO[$r]}" | tr ' ' '\n' | grep . | median)
@@ -191,8 +191,8 @@ bench_rounds() {
             unset RATE RATIO
         done
     done
-    echo "  vs turns: the median of each triple's ratio to the turns run beside it; frames/turn: the"
-    echo "  world's frames to the agents for their turns per turn (YourTurn; RoundStart and Recheck; Look);"
+    echo "  vs turns: the median of each pair's ratio to the turns run beside it; frames/turn: the"
+    echo "  world's looks per turn (one a turn in turns);"
     echo "  every run: $OUT/rounds.txt"
 }
 
@@ -378,7 +378,7 @@ echo "            every message); the swarm: --placement spread (every core, the
 echo "  load: the 1-minute load average just before each figure (other processes on the machine)"
 
 echo
-echo "== two-process ping-pong, the swarm's turn pattern (YourTurn/Act hot frames, same recv slices)"
+echo "== two-process ping-pong, the swarm's turn pattern (a look and its plan in turns: one hot frame each way, same recv slices)"
 PP_ROUNDS=100000
 PP_SPREAD_ROUNDS=20000
 if [ "$QUICK" = 1 ]; then PP_ROUNDS=30000; PP_SPREAD_ROUNDS=5000; fi

@@ -44,8 +44,8 @@ impl Learner {
     }
 
     /// The action for observation `o` at uniform draw `u` (see [`Sampler::sample_at`]),
-    /// not counted: a batched round's proposal may be chosen again before it counts
-    /// ([`Learner::record`]). `act` is `record(o, choose(o, unit(rng)))`.
+    /// not counted: a round's planned choice may be chosen again under a new view before
+    /// it counts ([`Learner::record`]). `act` is `record(o, choose(o, unit(rng)))`.
     #[inline]
     pub fn choose(&mut self, o: u32, u: f64) -> usize {
         self.sampler.sample_at(self.policy.as_dyn(), o, u)

@@ -85,7 +85,8 @@ impl Sampler {
 
     /// The action [`Sampler::sample`] draws for observation `o` when its uniform draw is
     /// `u` (in [0, 1)): the same action for the same `u`, whichever observation it is
-    /// applied to (a batched round chooses again with the round's draw).
+    /// applied to (a synchronous round's plans choose under several views with the round's
+    /// draw).
     #[inline]
     pub fn sample_at(&mut self, policy: &dyn Policy, o: u32, u: f64) -> usize {
         self.ensure_row(policy, o);

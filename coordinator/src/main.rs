@@ -138,13 +138,12 @@ enum Command {
         /// `0,2-3`).
         #[arg(long, value_name = "one-core|spread|LIST")]
         placement: Option<coordinator::swarm::placement::Placement>,
-        /// How the world-server plays a synchronous round: `plans` (the default: each
-        /// agent sends its actions for the rounds to come under what its module sees, and
-        /// is asked again only when that view changed), `turns` (each module's turn is one
-        /// message to its agent and one answer, in the round's order) or `batched` (every
-        /// module told what it sees at the round's start, asked again if its view changed
-        /// before its turn); the same curve either way (BENCHMARKS.md compares them).
-        #[arg(long, value_name = "plans|turns|batched", default_value_t = world::server::RoundProtocol::default())]
+        /// How far ahead the world-server has synchronous rounds planned: `plans` (the
+        /// default: each agent sends its actions for the rounds to come under what its
+        /// module sees, and is asked again only when that view changed) or `turns` (a
+        /// horizon of one round: each module's turn is one message to its agent and one
+        /// answer, in the round's order); the same curve either way (BENCHMARKS.md).
+        #[arg(long, value_name = "plans|turns", default_value_t = world::server::RoundProtocol::default())]
         rounds: world::server::RoundProtocol,
     },
     /// Reproduce one of the seeds' experiments: parallel runs, CSVs and PNG plots.

@@ -473,7 +473,7 @@ fn an_agent_of_another_protocol_version_is_refused_on_threads() {
 /// with the others instead of failing. Synchronous and asynchronous.
 #[test]
 fn the_world_goes_on_when_an_agent_left() {
-    use shared::messages::agent_to_world::AgentToWorld;
+    use shared::messages::agent_to_world::{AgentToWorld, Plan};
     use shared::messages::coordinator_to_world::CoordinatorToWorld;
     use shared::messages::world_to_agent::WorldToAgent;
     use shared::messages::world_to_coordinator::WorldToCoordinator;
@@ -527,16 +527,18 @@ fn the_world_goes_on_when_an_agent_left() {
                     continue;
                 };
                 let reply = match WorldToAgent::decode(&f).expect("a frame") {
-                    WorldToAgent::YourTurn {
+                    // the rounds in turns: a look's horizon is one round
+                    WorldToAgent::Look {
                         module,
                         episode,
                         step,
+                        horizon: 1,
                         ..
-                    } => AgentToWorld::Act {
+                    } => AgentToWorld::Plan {
                         module,
                         episode,
                         step,
-                        action: 8,
+                        plan: Plan::new(&[8]).expect("a plan"),
                     },
                     WorldToAgent::Start {
                         module, episode, ..
@@ -568,8 +570,6 @@ fn the_world_goes_on_when_an_agent_left() {
                     },
                     WorldToAgent::ActResult { .. }
                     | WorldToAgent::Contact { .. }
-                    | WorldToAgent::RoundStart { .. }
-                    | WorldToAgent::Recheck { .. }
                     | WorldToAgent::Look { .. } => continue,
                 };
                 a.send_hot(Peer::World, &reply.encode())

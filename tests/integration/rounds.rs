@@ -1,11 +1,10 @@
-//! Synchronous rounds with fewer wake-ups: batched (`--rounds batched`,
-//! world/src/server/rounds.rs: every module told what it sees at the round's start, asked
-//! again only where its view changed before its turn) and planned (`--rounds plans`,
-//! world/src/server/plans.rs: each module's actions planned for the rounds to come,
-//! asked again only when its view changed or the plan ran out). The same curve and
-//! parameters as the engine (and the turn-by-turn protocol), byte for byte, on threads and
-//! with the real processes; the faults the turn-by-turn protocol survives, survived the
-//! same way.
+//! The synchronous round protocol (world/src/server/rounds.rs) in its two settings:
+//! planned rounds (`--rounds plans`: each module's actions planned for the rounds to
+//! come, with tables, asked again only when its view changed or the plan ran out) and
+//! turns (`--rounds turns`: a horizon of one round, no table, a look and a one-action
+//! plan at every turn). The same curve and parameters as the engine, byte for byte, on
+//! threads and with the real processes (with a horizon of one round the agent's one draw
+//! per round is the engine's one draw per turn); the same faults survived the same way.
 
 use crate::protocol::{
     config, engine, faulty_with, options, params, read, threads, FAULTY, REFUSED_FAULTS,
@@ -15,13 +14,9 @@ use integration_tests::fault::Fault;
 use integration_tests::{run, unique, Scratch};
 use world::server::RoundProtocol;
 
-/// The three protocols (the rest of the suite runs the default, plans), each of which
-/// must give the engine's results.
-const PROTOCOLS: [RoundProtocol; 3] = [
-    RoundProtocol::Turns,
-    RoundProtocol::Batched,
-    RoundProtocol::Plans,
-];
+/// The two settings (the rest of the suite runs the default, plans, and the faults
+/// turns), each of which must give the engine's results.
+const PROTOCOLS: [RoundProtocol; 2] = [RoundProtocol::Turns, RoundProtocol::Plans];
 
 fn with(rounds: RoundProtocol) -> SwarmOptions {
     SwarmOptions {
@@ -30,9 +25,9 @@ fn with(rounds: RoundProtocol) -> SwarmOptions {
     }
 }
 
-/// On threads, rounds in turns, batched and planned give the engine's curve and
-/// parameters: pooled and independent GAPS, LLGAPS, IGAPS's stages (agents joining
-/// between stages), a robot of 20 modules (many rechecks and many proposals that stand),
+/// On threads, rounds in turns and planned give the engine's curve and parameters:
+/// pooled and independent GAPS, LLGAPS, IGAPS's stages (agents joining between stages),
+/// a robot of 20 modules (many rechecks and many plans that stand),
 /// episodes longer than a plan (70 rounds: plans run out) with the eleven actions.
 #[test]
 fn every_round_protocol_on_threads_equals_the_engine() {
@@ -140,12 +135,11 @@ fn planned_rounds_look_again_only_at_views_never_seen() {
     );
 }
 
-/// What the swarm refuses in turns it refuses in batched and planned rounds (forged
-/// names, floods of stale steps and duplicates, garbage, forged orders and counters; in
-/// planned rounds also tables in another module's name, of the wrong length, without the
-/// looked-at view, undecodable: an empty table taken would skip the module's turn): the
-/// curve is the engine's. A crash, a hang and a vanished endpoint fail the agent as in
-/// turns.
+/// What the swarm refuses in turns it refuses in planned rounds (forged names, floods of
+/// stale steps and duplicates, garbage, forged orders and counters; in planned rounds
+/// also tables in another module's name, of the wrong length, without the looked-at view,
+/// undecodable: an empty table taken would skip the module's turn): the curve is the
+/// engine's. A crash, a hang and a vanished endpoint fail the agent alike.
 #[test]
 fn every_round_protocol_survives_the_faults() {
     let s = Scratch::new("rounds-refused");
@@ -210,12 +204,12 @@ fn every_round_protocol_survives_the_faults() {
     }
 }
 
-/// The real binaries with `--rounds batched` and `--rounds plans`: the engine's curve and
-/// parameters, and the run's messages.csv says how many frames the world sent for the
-/// turns and how many turns were asked again (some, not all; in plans far fewer frames
-/// than turns).
+/// The real binaries with `--rounds turns` and `--rounds plans`: the engine's curve and
+/// parameters, and the run's messages.csv says how many looks the world sent and how
+/// many turns were looked at again (in turns a look per turn and none again; in plans
+/// some, not all, and far fewer looks than turns).
 #[test]
-fn the_swarm_in_batched_and_planned_rounds_equals_the_engine() {
+fn the_swarm_in_turns_and_planned_rounds_equals_the_engine() {
     let s = Scratch::new("rounds-bin");
     let args = [
         "--modules",
@@ -232,7 +226,7 @@ fn the_swarm_in_batched_and_planned_rounds_equals_the_engine() {
     a.extend_from_slice(&args);
     run("coordinator", &a).ok();
     let turns = 30 * 25 * 6;
-    for rounds in ["batched", "plans"] {
+    for rounds in ["turns", "plans"] {
         let swarm_out = s.join(rounds).display().to_string();
         let run_id = unique("rounds");
         let mut b = vec![
@@ -262,8 +256,8 @@ fn the_swarm_in_batched_and_planned_rounds_equals_the_engine() {
         for l in lines {
             let v: Vec<u64> = l.split(',').map(|x| x.parse().expect("a count")).collect();
             match rounds {
-                // a round start per module and round, and the rechecks
-                "batched" => assert_eq!(v[5], 25 * 6 + v[6], "{l}"),
+                // a look per module and round, none again
+                "turns" => assert_eq!((v[5], v[6]), (25 * 6, 0), "{l}"),
                 // a first look per module (a plan covers 30 rounds, the episode has 25),
                 // then one per recheck
                 _ => assert_eq!(v[5], 6 + v[6], "{l}"),
@@ -271,14 +265,10 @@ fn the_swarm_in_batched_and_planned_rounds_equals_the_engine() {
             frames += v[5];
             rechecks += v[6];
         }
-        assert!(
-            rechecks > 0 && rechecks < turns && frames <= turns + rechecks,
-            "{rounds}: {rechecks} rechecks"
-        );
         if rounds == "plans" {
             assert!(
-                frames < turns / 2,
-                "plans: {frames} looks for {turns} turns"
+                rechecks > 0 && rechecks < turns && frames < turns / 2,
+                "plans: {frames} looks for {turns} turns, {rechecks} again"
             );
         }
         crate::swarm::assert_nothing_left(&run_id);

@@ -20,7 +20,7 @@
 //! drops; in a process it is a crash).
 
 use shared::messages::agent_to_coordinator::AgentToCoordinator;
-use shared::messages::agent_to_world::{AgentToWorld, Table};
+use shared::messages::agent_to_world::{AgentToWorld, Plan, Table};
 use shared::messages::coordinator_to_world::CoordinatorToWorld;
 use shared::messages::world_to_agent::WorldToAgent;
 use shared::messages::{decode, encode, kind, Direction, PROTOCOL_VERSION};
@@ -210,11 +210,10 @@ impl<T: Transport> FaultyTransport<T> {
                 w.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
                 w.extend_from_slice(&[0xff; 3]);
                 self.inner.send_ctrl(Peer::World, &w)?;
-                let mut f = act(me, e, step, 0);
-                f.a = 200; // an action out of range
-                self.inner.send_hot(Peer::World, &f)?;
+                // a plan with an action out of range
+                self.inner.send_hot(Peer::World, &plan(me, e, step, 15))?;
+                let mut f = plan(me, e, step, 0);
                 f.module = u32::MAX; // a module out of range
-                f.a = 0;
                 self.inner.send_hot(Peer::World, &f)?;
                 f.kind = 99; // an unknown kind
                 self.inner.send_hot(Peer::World, &f)?;
@@ -228,7 +227,7 @@ impl<T: Transport> FaultyTransport<T> {
                     .send_ctrl(Peer::World, &encode(Direction::CoordinatorToWorld, &order))?;
             }
             Fault::ClaimId(k) if k != me => {
-                self.inner.send_hot(Peer::World, &act(k, e, step, 2))?;
+                self.inner.send_hot(Peer::World, &plan(k, e, step, 2))?;
             }
             _ => {}
         }
@@ -276,17 +275,17 @@ impl<T: Transport> FaultyTransport<T> {
         match self.fault {
             Fault::VanishAt(k) if e >= k => return Err(self.vanish()),
             Fault::ClaimIdLate(k) if k != me && k < agents => {
-                self.inner.send_hot(Peer::World, &act(k, e, step, 2))?;
+                self.inner.send_hot(Peer::World, &plan(k, e, step, 2))?;
             }
             Fault::Flood(k) => {
                 for i in 0..k {
                     let f = match i % 3 {
                         // a stale step of its own
-                        0 => act(me, e, step.wrapping_sub(1 + i % 7), action),
+                        0 => plan(me, e, step.wrapping_sub(1 + i % 7), action),
                         // the current step in another module's name
-                        1 if agents > 1 => act((me + 1 + i % (agents - 1)) % agents, e, step, 2),
+                        1 if agents > 1 => plan((me + 1 + i % (agents - 1)) % agents, e, step, 2),
                         // a duplicate of its own action
-                        _ => act(me, e, step, action),
+                        _ => plan(me, e, step, action),
                     };
                     // A send refused after the transport's send timeout (the world's inbox
                     // stayed full) ends this agent with that error: the coordinator then
@@ -348,26 +347,12 @@ impl<T: Transport> FaultyTransport<T> {
     fn incoming(&mut self, msg: Option<Incoming>) -> Result<Option<Incoming>, TransportError> {
         if let Some(Incoming::Hot(f)) = &msg {
             match WorldToAgent::decode(f) {
-                Ok(
-                    WorldToAgent::YourTurn {
-                        module,
-                        episode,
-                        step,
-                        ..
-                    }
-                    | WorldToAgent::RoundStart {
-                        module,
-                        episode,
-                        step,
-                        ..
-                    }
-                    | WorldToAgent::Look {
-                        module,
-                        episode,
-                        step,
-                        ..
-                    },
-                ) if module == self.me() => self.at_turn(episode, step)?,
+                Ok(WorldToAgent::Look {
+                    module,
+                    episode,
+                    step,
+                    ..
+                }) if module == self.me() => self.at_turn(episode, step)?,
                 Ok(WorldToAgent::Start {
                     module, episode, ..
                 }) if module == self.me() => self.at_turn(episode, 0)?,
@@ -378,12 +363,13 @@ impl<T: Transport> FaultyTransport<T> {
     }
 }
 
-fn act(module: u32, episode: u32, step: u32, action: u8) -> HotFrame {
-    AgentToWorld::Act {
+/// A one-action plan for round `step` (a turn's answer with a horizon of one round).
+fn plan(module: u32, episode: u32, step: u32, action: u8) -> HotFrame {
+    AgentToWorld::Plan {
         module,
         episode,
         step,
-        action,
+        plan: Plan::new(&[action]).expect("an action below 16"),
     }
     .encode()
 }
@@ -401,13 +387,7 @@ impl<T: Transport> Transport for FaultyTransport<T> {
             self.after_act(frame.episode, frame.step, (frame.a & 0xF) as u8)?;
         }
         if to == Peer::World && frame.kind == kind::ACT && frame.module == self.me() {
-            let action = frame.a as u8;
-            match frame.b {
-                // a synchronous action: a turn's, a batched round's proposal or its
-                // choice again after a recheck
-                0 | 2 => self.after_act(frame.episode, frame.step, action)?,
-                _ => self.after_async_act(frame.episode, frame.step, action)?,
-            }
+            self.after_async_act(frame.episode, frame.step, frame.a as u8)?;
         }
         Ok(())
     }

@@ -41,7 +41,7 @@ impl<T: Transport> Agent<T> {
         displacement: i64,
         neighbours: Neighbours,
     ) -> Result<(), AgentError> {
-        self.settle_round();
+        self.settle_rounds();
         let own = self.learner.episode_counts();
         let spec = self.cfg.agreement_spec();
         let mut s = Session::new(

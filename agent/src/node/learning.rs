@@ -23,7 +23,7 @@ impl<T: Transport> Agent<T> {
                 views,
             } => {
                 if views.is_empty() {
-                    self.settle_round();
+                    self.settle_rounds();
                 } else {
                     self.settle_played(&views);
                 }

@@ -1,6 +1,15 @@
 //! The agent's side of the protocol, over any transport: one module's learner answering
-//! the world's turns (synchronous) or acting on its own clock (asynchronous, `clock.rs`),
-//! and learning at each episode's end as the coordinator says (`learning.rs`).
+//! the world's looks (synchronous, `rounds.rs`) or acting on its own clock (asynchronous,
+//! `clock.rs`), learning at each episode's end as the coordinator says (`learning.rs`) or
+//! by agreement with its face neighbours (`agreement.rs`).
+//!
+//! In a synchronous episode the world sends a `Look` when the module sees a view it has
+//! no plan for: the view, the rounds a plan may cover and whether a table may answer. The
+//! agent draws one uniform per round to come, in round order (the engine's draws), and
+//! answers with a `Plan` of its actions under that view or a `Table` of its plans for
+//! every view it knows; it counts each round's final choice at the episode's end (with
+//! tables, under the views the world reports). With `--rounds turns` every look has a
+//! horizon of one round and no table: one draw and one action per turn.
 //!
 //! The `agent` binary opens the iceoryx2 transport and hands it to [`Agent::new`]; the
 //! protocol tests hand it an in-memory endpoint on a thread (and the tests' faulty peers
@@ -9,14 +18,12 @@
 mod agreement;
 mod clock;
 mod learning;
-mod plans;
 mod rounds;
 
 use crate::{AnyPolicy, Learner};
 use shared::config::RunConfig;
 use shared::guard::ParentWatch;
 use shared::messages::agent_to_coordinator::AgentToCoordinator;
-use shared::messages::agent_to_world::AgentToWorld;
 use shared::messages::coordinator_to_agent::CoordinatorToAgent;
 use shared::messages::world_to_agent::WorldToAgent;
 use shared::messages::{decode, direction_of, encode, DecodeError, Direction};
@@ -94,12 +101,9 @@ pub struct Agent<T> {
     welcomed: bool,
     /// Learning by agreement: the session with the neighbours (`agreement.rs`).
     agreement: agreement::AgreementState,
-    /// A batched round's choice, not counted yet (`rounds.rs`).
-    proposal: Option<rounds::Proposal>,
-    /// Planned rounds: the episode's draws and choices, not counted yet (`plans.rs`).
-    plans: plans::Plans,
-    /// Planned rounds: the views the module saw, for its tables (`plans.rs`).
-    seen: plans::Seen,
+    /// Synchronous rounds: the episode's draws and choices, not counted yet, and the
+    /// views the module saw, for its tables (`rounds.rs`).
+    rounds: rounds::Rounds,
 }
 
 impl<T: Transport> Agent<T> {
@@ -119,9 +123,7 @@ impl<T: Transport> Agent<T> {
             moved: 0,
             welcomed: false,
             agreement: Default::default(),
-            proposal: None,
-            plans: Default::default(),
-            seen: Default::default(),
+            rounds: Default::default(),
         }
     }
 
@@ -226,60 +228,19 @@ impl<T: Transport> Agent<T> {
         }
     }
 
-    /// A frame from the world between episodes or at a synchronous turn.
+    /// A frame from the world: a synchronous look, an asynchronous start, a contact.
     fn on_world(&mut self, m: WorldToAgent) -> Result<(), AgentError> {
         match m {
-            WorldToAgent::YourTurn {
-                module,
-                episode,
-                step,
-                observation,
-                beta,
-            } => {
-                if !self.mine(module, observation) {
-                    tracing::warn!(
-                        module = self.me,
-                        ?m,
-                        "turn frame not for me or out of range; ignored"
-                    );
-                    return Ok(());
-                }
-                if self.episode != Some(episode) {
-                    self.learner.begin_episode(beta);
-                    self.episode = Some(episode);
-                }
-                let a = self.learner.act(observation, &mut self.rng);
-                let reply = AgentToWorld::Act {
-                    module: self.me,
-                    episode,
-                    step,
-                    action: a as u8,
-                };
-                self.t.send_hot(Peer::World, &reply.encode())?;
-            }
-            WorldToAgent::RoundStart {
-                module,
-                episode,
-                step,
-                observation,
-                beta,
-            } if self.mine(module, observation) => {
-                self.on_round_start(episode, step, observation, beta)?
-            }
-            WorldToAgent::Recheck {
-                module,
-                episode,
-                step,
-                observation,
-            } if self.mine(module, observation) => self.on_recheck(episode, step, observation)?,
             WorldToAgent::Look {
                 module,
                 episode,
                 step,
                 observation,
                 beta,
+                horizon,
+                tables,
             } if self.mine(module, observation) => {
-                self.on_look(episode, step, observation, beta)?
+                self.on_look(episode, step, observation, beta, horizon, tables)?
             }
             WorldToAgent::Start {
                 module,

@@ -1,100 +1,229 @@
-//! The agent's side of a batched synchronous round (`world::server::RoundProtocol::
-//! Batched`): at the round's start the world tells every module what it sees; the agent
-//! draws its uniform for the round and proposes the action; if the module's view changed
-//! before its turn, the world asks again and the agent chooses with the same draw. The
-//! step is counted once the round's choice is final (the next round's start, or before the
-//! episode's counters are read), so the counters, the stream and the choices are the
-//! turn-by-turn protocol's, draw for draw.
+//! The agent's side of a synchronous episode (`world::server` module docs): told what the
+//! module sees from a round on (`Look`: the view, the rounds a plan may cover, whether a
+//! table may answer), the agent draws the uniforms of the rounds to come (one per round,
+//! in round order, as the engine draws one at each turn) and answers with the action of
+//! each round under that view (`Plan`). The world takes a round's action at the module's
+//! turn if the module still sees the same, and looks again otherwise: the agent then
+//! chooses again for the rounds from there with the draws it already made. The episode's
+//! counters are each round's final choice, so the stream, the choices and the counters
+//! are the engine's. With a horizon of one round (`--rounds turns`) a look is a turn: one
+//! draw, one choice, a one-action plan.
+//!
+//! A look that allows tables, the episode's first (and the first after the last table ran
+//! out), is answered with a table instead: the plans of every view the module has seen in
+//! the run (the most frequent ones if they are too many, [`TABLE_MAX_ACTIONS`]) and of the
+//! looked-at view, for up to [`TABLE_ROUNDS`] rounds. The world then looks again only at a
+//! view the agent never saw, and tells the agent at the episode's end which view it had at
+//! each round (`EpisodeEnd::views`): the agent counts, for each round, its choice under
+//! that view with that round's draw. Learning by agreement (whose episode ends without an
+//! `EpisodeEnd`) plans view by view: the world allows it no table.
 
 use super::{Agent, AgentError};
-use shared::messages::agent_to_world::AgentToWorld;
+use shared::messages::agent_to_world::{AgentToWorld, Plan, Table};
+use shared::messages::{encode, Direction, NO_TURN, TABLE_MAX_ACTIONS, TABLE_ROUNDS};
 use shared::transport::{Peer, Transport};
 
-/// The choice of the round under way, not counted yet.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub(super) struct Proposal {
-    episode: u32,
-    step: u32,
-    observation: u32,
-    action: usize,
-    /// The round's uniform draw.
-    u: f64,
+/// The agent's round state: the episode's draws and choices so far, and the views the
+/// module saw over the run.
+#[derive(Clone, Debug, Default)]
+pub(super) struct Rounds {
+    /// The uniform draw of each round drawn so far.
+    draws: Vec<f64>,
+    /// Each planned round's (observation, action); `None`: a round without a turn.
+    chosen: Vec<Option<(u32, u8)>>,
+    /// The first round the episode's last table does not cover (0: no table yet).
+    table_end: u32,
+    /// How often the module saw each view over the run (its turns), for its tables.
+    seen: Vec<u32>,
+}
+
+impl Rounds {
+    /// A new episode: its draws and choices start afresh (the views seen stay).
+    fn begin_episode(&mut self) {
+        self.draws.clear();
+        self.chosen.clear();
+        self.table_end = 0;
+    }
+
+    fn saw(&mut self, view: u32) {
+        let v = view as usize;
+        if self.seen.len() <= v {
+            self.seen.resize(v + 1, 0);
+        }
+        self.seen[v] = self.seen[v].saturating_add(1);
+    }
+
+    /// The views of a table of `rounds` rounds: `now` and the views seen, the most often
+    /// seen first if not all fit (ties to the lower view), in increasing order.
+    fn table_views(&self, now: u32, rounds: u32) -> Vec<u16> {
+        let room = (TABLE_MAX_ACTIONS / rounds.max(1) as usize).max(1);
+        let mut views: Vec<u32> = (0..self.seen.len() as u32)
+            .filter(|&v| v != now && self.seen[v as usize] > 0)
+            .collect();
+        if views.len() >= room {
+            views.sort_by_key(|&v| (std::cmp::Reverse(self.seen[v as usize]), v));
+            views.truncate(room - 1);
+        }
+        views.push(now);
+        views.sort_unstable();
+        // Views are below the observation count, which is below 2^16.
+        views.into_iter().map(|v| v as u16).collect()
+    }
 }
 
 impl<T: Transport> Agent<T> {
-    /// Round `step` of `episode` begins and the module sees `observation`: the previous
-    /// round's choice is counted, a fresh uniform drawn, the proposal sent.
-    pub(super) fn on_round_start(
+    /// From round `step` of `episode` on the module sees `observation`: the plan of up to
+    /// `horizon` rounds (or, if `tables`, the table) of the rounds to come, drawn and
+    /// chosen, to the world.
+    pub(super) fn on_look(
         &mut self,
         episode: u32,
         step: u32,
         observation: u32,
         beta: f64,
+        horizon: u32,
+        tables: bool,
     ) -> Result<(), AgentError> {
         if self.episode != Some(episode) {
-            // A proposal of an episode that never ended here (the run went back to a
-            // checkpoint) is not this episode's.
-            self.proposal = None;
+            self.rounds.begin_episode();
             self.learner.begin_episode(beta);
             self.episode = Some(episode);
         }
-        self.settle_round();
-        let u = shared::rng::unit(&mut self.rng);
-        let action = self.learner.choose(observation, u);
-        self.proposal = Some(Proposal {
-            episode,
-            step,
-            observation,
-            action,
-            u,
-        });
-        let reply = AgentToWorld::Act {
-            module: self.me,
-            episode,
-            step,
-            action: action as u8,
-        };
-        Ok(self.t.send_hot(Peer::World, &reply.encode())?)
-    }
-
-    /// The module's view changed before its turn in (`episode`, `step`): the choice again,
-    /// with the round's draw.
-    pub(super) fn on_recheck(
-        &mut self,
-        episode: u32,
-        step: u32,
-        observation: u32,
-    ) -> Result<(), AgentError> {
-        let Some(p) = self
-            .proposal
-            .as_mut()
-            .filter(|p| (p.episode, p.step) == (episode, step))
-        else {
+        let steps = self.cfg.steps;
+        if step >= steps {
             tracing::warn!(
                 module = self.me,
-                episode,
                 step,
-                "a recheck for a round without my proposal; ignored"
+                "a look past the episode's rounds; ignored"
             );
             return Ok(());
-        };
-        p.observation = observation;
-        p.action = self.learner.choose(observation, p.u);
-        let reply = AgentToWorld::Rechosen {
+        }
+        let tables = tables && step >= self.rounds.table_end;
+        let rounds = if tables { TABLE_ROUNDS } else { horizon };
+        let end = (step + rounds).min(steps) as usize;
+        let r = &mut self.rounds;
+        if r.draws.len() < step as usize {
+            // Rounds without a turn (the module was inert): they draw nothing.
+            tracing::warn!(module = self.me, step, "a look after rounds without a turn");
+            r.draws.resize(step as usize, f64::NAN);
+        }
+        while r.draws.len() < end {
+            r.draws.push(shared::rng::unit(&mut self.rng));
+        }
+        r.chosen.resize(end.max(r.chosen.len()), None);
+        let draws = &r.draws[step as usize..end];
+        let mut actions = Vec::with_capacity(draws.len());
+        for (k, &u) in draws.iter().enumerate() {
+            let a = self.learner.choose(observation, u) as u8;
+            r.chosen[step as usize + k] = Some((observation, a));
+            actions.push(a);
+        }
+        r.saw(observation);
+        if tables {
+            return self.send_table(episode, step, observation, end as u32);
+        }
+        // An action set has at most 11 actions and the horizon is at most PLAN_ROUNDS:
+        // a plan always packs.
+        let plan = Plan::new(&actions).expect("at most PLAN_ROUNDS actions below 16");
+        let reply = AgentToWorld::Plan {
             module: self.me,
             episode,
             step,
-            action: p.action as u8,
+            plan,
         };
         Ok(self.t.send_hot(Peer::World, &reply.encode())?)
     }
 
-    /// Counts the round's final choice, if one is pending (and a planned episode's
-    /// choices): before a new round and before the episode's counters are read.
-    pub(super) fn settle_round(&mut self) {
-        if let Some(p) = self.proposal.take() {
-            self.learner.record(p.observation, p.action);
+    /// The table of every view the module saw (and `now`) for rounds `from..end`.
+    fn send_table(
+        &mut self,
+        episode: u32,
+        from: u32,
+        now: u32,
+        end: u32,
+    ) -> Result<(), AgentError> {
+        let rounds = end - from;
+        let views = self.rounds.table_views(now, rounds);
+        let draws = &self.rounds.draws[from as usize..end as usize];
+        let mut actions = Vec::with_capacity(views.len() * draws.len());
+        for &v in &views {
+            self.learner.choose_all(u32::from(v), draws, &mut actions);
         }
-        self.settle_plans();
+        self.rounds.table_end = end;
+        let table = Table {
+            module: self.me,
+            episode,
+            from,
+            rounds,
+            views,
+            actions,
+        };
+        let bytes = encode(Direction::AgentToWorld, &table);
+        Ok(self.t.send_ctrl(Peer::World, &bytes)?)
+    }
+
+    /// Counts each round's choice under the view the world reports for it (rounds with
+    /// tables), in place of the choices of the looks.
+    pub(super) fn settle_played(&mut self, views: &[u16]) {
+        let obs = self.cfg.observation.count();
+        let draws = std::mem::take(&mut self.rounds.draws);
+        for (r, &v) in views.iter().enumerate() {
+            if v == NO_TURN {
+                continue;
+            }
+            let Some(&u) = draws.get(r).filter(|u| !u.is_nan() && usize::from(v) < obs) else {
+                tracing::warn!(
+                    module = self.me,
+                    round = r,
+                    view = v,
+                    "a reported turn without its draw; not counted"
+                );
+                continue;
+            };
+            let a = self.learner.choose(u32::from(v), u);
+            self.learner.record(u32::from(v), a);
+            self.rounds.saw(u32::from(v));
+        }
+        self.rounds.chosen.clear();
+    }
+
+    /// Counts each round's final choice, the looks' (before the episode's counters are
+    /// read, when no view report comes).
+    pub(super) fn settle_rounds(&mut self) {
+        for (o, a) in std::mem::take(&mut self.rounds.chosen)
+            .into_iter()
+            .flatten()
+        {
+            self.learner.record(o, usize::from(a));
+        }
+        self.rounds.draws.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_table_holds_the_views_seen_most_often_and_the_one_looked_at() {
+        let mut s = Rounds::default();
+        for (v, n) in [(5, 3), (9, 1), (2, 7), (40, 2)] {
+            for _ in 0..n {
+                s.saw(v);
+            }
+        }
+        assert_eq!(s.table_views(11, 50), vec![2, 5, 9, 11, 40]);
+        assert_eq!(
+            s.table_views(9, 50),
+            vec![2, 5, 9, 40],
+            "the looked-at view once"
+        );
+        // room for three views of this many rounds: the look's and the two most seen
+        let rounds = (TABLE_MAX_ACTIONS / 3) as u32;
+        assert_eq!(s.table_views(11, rounds), vec![2, 5, 11]);
+        assert_eq!(s.table_views(40, rounds), vec![2, 5, 40]);
+        // a new episode keeps the views seen
+        s.begin_episode();
+        assert_eq!(s.table_views(11, 50), vec![2, 5, 9, 11, 40]);
     }
 }

@@ -107,7 +107,8 @@ pub struct SwarmOptions {
     /// Where the processes run (`None`: the default of the run's mode, see
     /// [`placement`]).
     pub placement: Option<placement::Placement>,
-    /// How the world-server plays synchronous rounds (the curve is the same either way).
+    /// How far ahead the world-server plans synchronous rounds (the curve is the same
+    /// either way).
     pub rounds: world::server::RoundProtocol,
 }
 

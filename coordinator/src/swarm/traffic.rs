@@ -2,8 +2,8 @@
 //! coordinator's (an episode's reward, the pooled sum), the agents' counters to the
 //! coordinator (pooled learning) and the agents' agreement messages to each other
 //! (learning by agreement, as the agents report them in `Agreed`). In learning by
-//! agreement the coordinator sends none. Beside them, the world's frames to the agents for
-//! their turns and, in batched rounds, how many turns were asked again.
+//! agreement the coordinator sends none. Beside them, the world's looks (synchronous) and
+//! how many of them came while a plan still covered the round (the module's view changed).
 
 use anyhow::Result;
 use learning::output::RunDir;
@@ -23,8 +23,8 @@ pub struct EpisodeTraffic {
     /// Agreement messages the agents sent each other, and their bytes.
     pub agent_to_agent: u64,
     pub agent_to_agent_bytes: u64,
-    /// Frames the world sent agents for their turns (synchronous), and the turns of
-    /// batched rounds asked again (`EpisodeDone`).
+    /// Looks the world sent agents (synchronous), and the looks at a module whose plan
+    /// still covered the round (`EpisodeDone`).
     pub turn_frames: u64,
     pub rechecks: u64,
 }

@@ -120,23 +120,8 @@ impl Plan {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AgentToWorld {
-    /// Synchronous: the action for the turn (episode, step) the world granted.
-    Act {
-        module: u32,
-        episode: u32,
-        step: u32,
-        action: u8,
-    },
-    /// Synchronous, batched rounds: the action chosen again for the turn (episode, step)
-    /// after a `Recheck` (the uniform of the round's start, the new observation).
-    Rechosen {
-        module: u32,
-        episode: u32,
-        step: u32,
-        action: u8,
-    },
-    /// Synchronous, planned rounds: my actions from round `step` of (episode) on, the
-    /// answer to a `Look`.
+    /// Synchronous: my actions from round `step` of (episode) on, the answer to a `Look`
+    /// (one action, with a horizon of one round).
     Plan {
         module: u32,
         episode: u32,
@@ -157,18 +142,6 @@ pub enum AgentToWorld {
 impl AgentToWorld {
     pub fn encode(&self) -> HotFrame {
         match *self {
-            AgentToWorld::Act {
-                module,
-                episode,
-                step,
-                action,
-            } => frame(kind::ACT, module, episode, step, u64::from(action), 0),
-            AgentToWorld::Rechosen {
-                module,
-                episode,
-                step,
-                action,
-            } => frame(kind::ACT, module, episode, step, u64::from(action), 2),
             AgentToWorld::Plan {
                 module,
                 episode,
@@ -188,7 +161,7 @@ impl AgentToWorld {
                 episode,
                 seq,
                 action,
-            } => frame(kind::ACT, module, episode, seq, u64::from(action), 1),
+            } => frame(kind::ACT, module, episode, seq, u64::from(action), 0),
         }
     }
 
@@ -199,27 +172,14 @@ impl AgentToWorld {
                 if f.a >= actions as u64 {
                     return Err(DecodeError::OutOfRange("action"));
                 }
-                let action = f.a as u8;
-                Ok(match f.b {
-                    0 => AgentToWorld::Act {
-                        module: f.module,
-                        episode: f.episode,
-                        step: f.step,
-                        action,
-                    },
-                    1 => AgentToWorld::ActAsync {
-                        module: f.module,
-                        episode: f.episode,
-                        seq: f.step,
-                        action,
-                    },
-                    2 => AgentToWorld::Rechosen {
-                        module: f.module,
-                        episode: f.episode,
-                        step: f.step,
-                        action,
-                    },
-                    _ => return Err(DecodeError::OutOfRange("act mode")),
+                if f.b != 0 {
+                    return Err(DecodeError::OutOfRange("act"));
+                }
+                Ok(AgentToWorld::ActAsync {
+                    module: f.module,
+                    episode: f.episode,
+                    seq: f.step,
+                    action: f.a as u8,
                 })
             }
             kind::PLAN => {
@@ -245,9 +205,7 @@ impl AgentToWorld {
 
     pub fn module(&self) -> u32 {
         match *self {
-            AgentToWorld::Act { module, .. }
-            | AgentToWorld::Rechosen { module, .. }
-            | AgentToWorld::Plan { module, .. }
+            AgentToWorld::Plan { module, .. }
             | AgentToWorld::Observe { module, .. }
             | AgentToWorld::ActAsync { module, .. } => module,
         }
@@ -309,12 +267,6 @@ mod tests {
     #[test]
     fn round_trip_and_range() {
         for m in [
-            AgentToWorld::Act {
-                module: 3,
-                episode: 9,
-                step: 49,
-                action: 8,
-            },
             AgentToWorld::Observe {
                 module: 1,
                 episode: 2,
@@ -325,12 +277,6 @@ mod tests {
                 episode: 2,
                 seq: 3,
                 action: 0,
-            },
-            AgentToWorld::Rechosen {
-                module: 5,
-                episode: 6,
-                step: 7,
-                action: 4,
             },
             AgentToWorld::Plan {
                 module: 4,
@@ -351,16 +297,22 @@ mod tests {
         ] {
             assert_eq!(AgentToWorld::decode(&m.encode(), 9), Ok(m));
         }
-        let bad = AgentToWorld::Act {
+        let mut bad = AgentToWorld::ActAsync {
             module: 0,
             episode: 0,
-            step: 0,
+            seq: 0,
             action: 9,
         }
         .encode();
         assert_eq!(
             AgentToWorld::decode(&bad, 9),
             Err(DecodeError::OutOfRange("action"))
+        );
+        bad.a = 0;
+        bad.b = 2;
+        assert_eq!(
+            AgentToWorld::decode(&bad, 9),
+            Err(DecodeError::OutOfRange("act"))
         );
         let mut plan = AgentToWorld::Plan {
             module: 0,

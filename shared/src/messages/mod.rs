@@ -1,6 +1,6 @@
 //! The swarm's messages, one module per direction.
 //!
-//! Hot-path messages (a turn, an action) are fixed-size [`HotFrame`]s sent zero-copy;
+//! Hot-path messages (a look, a plan, an asynchronous request) are fixed-size [`HotFrame`]s sent zero-copy;
 //! control messages (episode ends, counters, registration) are serde enums encoded with
 //! bincode 2 behind a one-byte direction tag and the protocol version, so a receiver
 //! refuses a message meant for someone else or from a build that speaks another protocol.
@@ -17,7 +17,7 @@ use crate::transport::HotFrame;
 use serde::{de::DeserializeOwned, Serialize};
 
 /// Version of the swarm protocol; processes of different versions refuse each other.
-pub const PROTOCOL_VERSION: u16 = 7;
+pub const PROTOCOL_VERSION: u16 = 8;
 
 /// The direction tags of control messages.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -29,7 +29,7 @@ pub enum Direction {
     WorldToCoordinator = 4,
     /// Learning by agreement, between face neighbours.
     AgentToAgent = 5,
-    /// Planned rounds: an agent's table of plans, one per view
+    /// Synchronous rounds: an agent's table of plans, one per view
     /// ([`agent_to_world::Table`]).
     AgentToWorld = 6,
 }
@@ -99,9 +99,7 @@ pub fn decode<T: DeserializeOwned>(dir: Direction, bytes: &[u8]) -> Result<T, De
 
 /// A hot frame's kind tags.
 pub mod kind {
-    /// World to agent: your turn (synchronous), with your observation.
-    pub const YOUR_TURN: u32 = 1;
-    /// Agent to world: my action for this turn.
+    /// Agent to world (asynchronous): apply my action now.
     pub const ACT: u32 = 2;
     /// World to agent (asynchronous): your observation, as of now.
     pub const OBSERVATION: u32 = 3;
@@ -114,28 +112,23 @@ pub mod kind {
     /// World to agent (learning by agreement, at an episode's end): your own eastward
     /// displacement and your living face neighbours.
     pub const CONTACT: u32 = 7;
-    /// World to agent (synchronous, batched rounds): round `step` begins; this is what you
-    /// see now; propose the action you would take.
-    pub const ROUND_START: u32 = 8;
-    /// World to agent (synchronous, batched rounds): your view changed before your turn;
-    /// choose again with the same draw.
-    pub const RECHECK: u32 = 9;
-    /// World to agent (synchronous, planned rounds): plan your actions from round `step`
-    /// on, as long as you see this.
+    /// World to agent (synchronous): plan your actions from round `step` on, as long as
+    /// you see this (`a`: the observation in the low 32 bits, the horizon in the next 16,
+    /// whether a table may answer in bit 48).
     pub const LOOK: u32 = 10;
-    /// Agent to world (synchronous, planned rounds): my actions from round `step` on, for
-    /// as long as I see what you told me.
+    /// Agent to world (synchronous): my actions from round `step` on, for as long as I
+    /// see what you told me.
     pub const PLAN: u32 = 11;
 }
 
-/// Planned rounds: the rounds one `Plan` frame covers at most (4 bits an action: 16 in the
+/// Synchronous rounds: the rounds one `Plan` frame covers at most (4 bits an action: 16 in the
 /// frame's `a`, 14 in `b` below the count).
 pub const PLAN_ROUNDS: u32 = 30;
 
-/// Planned rounds: the rounds one [`agent_to_world::Table`] covers at most.
+/// Synchronous rounds: the rounds one [`agent_to_world::Table`] covers at most.
 pub const TABLE_ROUNDS: u32 = 100;
 
-/// Planned rounds: the actions one [`agent_to_world::Table`] holds at most (its views times
+/// Synchronous rounds: the actions one [`agent_to_world::Table`] holds at most (its views times
 /// its rounds); an agent that knows more views sends the ones it saw most often.
 pub const TABLE_MAX_ACTIONS: usize = 16 * 1024;
 

@@ -1,50 +1,27 @@
 //! World-server to agent (hot path).
 
-use super::{frame, kind, DecodeError};
+use super::{frame, kind, DecodeError, PLAN_ROUNDS};
 use crate::transport::HotFrame;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum WorldToAgent {
-    /// Synchronous: it is your turn in (episode, step); this is what you see; act at
-    /// temperature `beta` (the episode's, from the coordinator's schedule).
-    YourTurn {
-        module: u32,
-        episode: u32,
-        step: u32,
-        observation: u32,
-        beta: f64,
-    },
-    /// Synchronous, batched rounds (`world::server::RoundProtocol::Batched`): round `step`
-    /// of (episode) begins and this is what you see now; answer with the action you would
-    /// take (`AgentToWorld::Act`), drawn with a fresh uniform that you keep for the round.
-    /// Unless a [`WorldToAgent::Recheck`] follows, it is the action of your turn.
-    RoundStart {
-        module: u32,
-        episode: u32,
-        step: u32,
-        observation: u32,
-        beta: f64,
-    },
-    /// Synchronous, batched rounds: before your turn in (episode, step) other modules
-    /// moved and you now see `observation`; choose again with the uniform you drew at the
-    /// round's start (`AgentToWorld::Rechosen`). The action counted is this one.
-    Recheck {
-        module: u32,
-        episode: u32,
-        step: u32,
-        observation: u32,
-    },
-    /// Synchronous, planned rounds (`world::server::RoundProtocol::Plans`): from round
-    /// `step` of (episode) on you see `observation`; answer with your actions for the
-    /// rounds to come (`AgentToWorld::Plan`), each with its round's draw. The world takes
-    /// round r's action at your turn in round r if you still see `observation` then, and
-    /// asks again otherwise (or when the plan runs out).
+    /// Synchronous (`world::server` module docs): from round `step` of (episode) on you
+    /// see `observation`; answer with your actions for the rounds to come at temperature
+    /// `beta` (the episode's, from the coordinator's schedule), each drawn with its round's
+    /// uniform: a `Plan` (`AgentToWorld::Plan`) of `horizon` rounds or as many as are left,
+    /// or, if `tables`, a `Table` of every view you know. The world takes round r's
+    /// action at your turn in round r if you still see that view then, and looks again
+    /// otherwise (or when the plan runs out). A horizon of one round is a turn.
     Look {
         module: u32,
         episode: u32,
         step: u32,
         observation: u32,
         beta: f64,
+        /// The most rounds a plan may cover: 1 to [`super::PLAN_ROUNDS`].
+        horizon: u32,
+        /// Whether a table may answer.
+        tables: bool,
     },
     /// Asynchronous: episode `episode` starts; take `steps` actions on your own clock at
     /// temperature `beta`.
@@ -129,60 +106,21 @@ impl Neighbours {
 impl WorldToAgent {
     pub fn encode(&self) -> HotFrame {
         match *self {
-            WorldToAgent::YourTurn {
-                module,
-                episode,
-                step,
-                observation,
-                beta,
-            } => frame(
-                kind::YOUR_TURN,
-                module,
-                episode,
-                step,
-                u64::from(observation),
-                beta.to_bits(),
-            ),
-            WorldToAgent::RoundStart {
-                module,
-                episode,
-                step,
-                observation,
-                beta,
-            } => frame(
-                kind::ROUND_START,
-                module,
-                episode,
-                step,
-                u64::from(observation),
-                beta.to_bits(),
-            ),
             WorldToAgent::Look {
                 module,
                 episode,
                 step,
                 observation,
                 beta,
+                horizon,
+                tables,
             } => frame(
                 kind::LOOK,
                 module,
                 episode,
                 step,
-                u64::from(observation),
+                u64::from(observation) | (u64::from(horizon) << 32) | (u64::from(tables) << 48),
                 beta.to_bits(),
-            ),
-            WorldToAgent::Recheck {
-                module,
-                episode,
-                step,
-                observation,
-            } => frame(
-                kind::RECHECK,
-                module,
-                episode,
-                step,
-                u64::from(observation),
-                0,
             ),
             WorldToAgent::Observation {
                 module,
@@ -229,33 +167,21 @@ impl WorldToAgent {
     pub fn decode(f: &HotFrame) -> Result<WorldToAgent, DecodeError> {
         let obs = || u32::try_from(f.a).map_err(|_| DecodeError::OutOfRange("observation"));
         match f.kind {
-            kind::YOUR_TURN => Ok(WorldToAgent::YourTurn {
-                module: f.module,
-                episode: f.episode,
-                step: f.step,
-                observation: obs()?,
-                beta: f64::from_bits(f.b),
-            }),
-            kind::ROUND_START => Ok(WorldToAgent::RoundStart {
-                module: f.module,
-                episode: f.episode,
-                step: f.step,
-                observation: obs()?,
-                beta: f64::from_bits(f.b),
-            }),
-            kind::LOOK => Ok(WorldToAgent::Look {
-                module: f.module,
-                episode: f.episode,
-                step: f.step,
-                observation: obs()?,
-                beta: f64::from_bits(f.b),
-            }),
-            kind::RECHECK => Ok(WorldToAgent::Recheck {
-                module: f.module,
-                episode: f.episode,
-                step: f.step,
-                observation: obs()?,
-            }),
+            kind::LOOK => {
+                let horizon = ((f.a >> 32) & 0xFFFF) as u32;
+                if f.a >> 49 != 0 || !(1..=PLAN_ROUNDS).contains(&horizon) {
+                    return Err(DecodeError::OutOfRange("look"));
+                }
+                Ok(WorldToAgent::Look {
+                    module: f.module,
+                    episode: f.episode,
+                    step: f.step,
+                    observation: f.a as u32,
+                    beta: f64::from_bits(f.b),
+                    horizon,
+                    tables: (f.a >> 48) == 1,
+                })
+            }
             kind::OBSERVATION => Ok(WorldToAgent::Observation {
                 module: f.module,
                 episode: f.episode,
@@ -292,39 +218,24 @@ mod tests {
     use super::*;
 
     #[test]
-    fn round_frames_round_trip() {
-        for m in [
-            WorldToAgent::RoundStart {
-                module: 3,
-                episode: 7,
-                step: 49,
-                observation: 255,
-                beta: 0.25,
-            },
-            WorldToAgent::Recheck {
-                module: 69,
-                episode: 1,
-                step: 0,
-                observation: 17,
-            },
-            WorldToAgent::Look {
-                module: 2,
-                episode: 8,
-                step: 20,
-                observation: 3,
-                beta: 1.5,
-            },
-        ] {
+    fn a_look_round_trips_and_a_bad_horizon_is_refused() {
+        let look = |horizon, tables| WorldToAgent::Look {
+            module: 2,
+            episode: 8,
+            step: 20,
+            observation: 255,
+            beta: 1.5,
+            horizon,
+            tables,
+        };
+        for m in [look(1, false), look(PLAN_ROUNDS, true), look(7, false)] {
             assert_eq!(WorldToAgent::decode(&m.encode()), Ok(m));
         }
-        let mut f = WorldToAgent::Recheck {
-            module: 0,
-            episode: 0,
-            step: 0,
-            observation: 1,
+        for horizon in [0, PLAN_ROUNDS + 1] {
+            assert!(WorldToAgent::decode(&look(horizon, false).encode()).is_err());
         }
-        .encode();
-        f.a = u64::MAX;
+        let mut f = look(1, true).encode();
+        f.a |= 1 << 49;
         assert!(WorldToAgent::decode(&f).is_err());
     }
 

@@ -18,16 +18,16 @@ pub struct EpisodeDone {
     /// Requests and messages the world refused so far in the run (wrong sender, wrong
     /// turn, out of range, undecodable).
     pub refused: u64,
-    /// Synchronous: the frames the world sent agents for their turns (`YourTurn`; in
-    /// batched rounds `RoundStart` and `Recheck`).
+    /// Synchronous: the looks the world sent agents (`Look`; with a horizon of one round,
+    /// one a turn).
     pub turn_frames: u64,
-    /// Batched rounds: the turns whose module's view changed before its turn, so it was
-    /// asked again (`Recheck`).
+    /// Synchronous: the looks at a module whose plan still covered the round (its view
+    /// had changed).
     pub rechecks: u64,
     /// Planned rounds with tables: every module's view at each of its turns, module by
     /// module, round by round (`messages::NO_TURN` for a round without its turn); the
     /// coordinator hands each agent its part with `EpisodeEnd`. Empty when no agent sent a
-    /// table (other round protocols, learning by agreement).
+    /// table (`--rounds turns`, learning by agreement).
     pub views: Vec<u16>,
 }
 

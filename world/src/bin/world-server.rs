@@ -49,11 +49,10 @@ struct ServeArgs {
     /// Report an agent that has not answered its turn for this long (ms).
     #[arg(long, default_value_t = 5000)]
     turn_timeout_ms: u64,
-    /// How synchronous rounds are played: `plans` (each module's actions for the rounds
-    /// to come under its view, asked again when its view changed), `turns` (one turn
-    /// frame and one answer per module, in the round's order) or `batched` (every module
-    /// told at the round's start, asked again if its view changed before its turn); the
-    /// same curve.
+    /// How far ahead synchronous rounds are planned: `plans` (each module's actions for
+    /// the rounds to come under its view, asked again when its view changed) or `turns`
+    /// (a horizon of one round: one look and one answer per module, in the round's
+    /// order); the same curve.
     #[arg(long, default_value_t = RoundProtocol::default())]
     rounds: RoundProtocol,
     #[command(flatten)]

@@ -1,9 +1,20 @@
 //! The world-server's side of the protocol, over any transport: owns the lattice (the
-//! episode core, [`crate::episode`]), grants turns in the seeded random order of each
-//! round (synchronous, `sync.rs`) or applies requests in arrival order (asynchronous,
-//! `asynchronous.rs`), takes orders from the coordinator only (`control.rs`), refuses and
-//! counts what it must not take (`refusals.rs`), and publishes the lattice after every
-//! round for observers.
+//! episode core, [`crate::episode`]) and plays synchronous episodes in rounds
+//! (`rounds.rs`) or applies requests in arrival order (asynchronous, `asynchronous.rs`),
+//! takes orders from the coordinator only (`control.rs`), refuses and counts what it must
+//! not take (`refusals.rs`), tells each module its contacts for learning by agreement
+//! (`contact.rs`), and publishes the lattice after every round for observers.
+//!
+//! A synchronous round is played in the seeded random order of the episode core, each
+//! module observing just before its own turn. At a module's turn the world takes the
+//! action the module planned for this round under what it sees now; without such a plan
+//! it sends a `Look` (the module's view, the rounds a plan may cover, whether a table may
+//! answer) and waits for the `Plan` (a hot frame) or the `Table` (a control message: the
+//! plans of every view the module knows) that answers it. `--rounds plans` (the default)
+//! plans up to [`shared::messages::PLAN_ROUNDS`] rounds ahead with tables; `--rounds
+//! turns` is the same protocol with a horizon of one round and no table: a look and a
+//! one-action plan at every turn, one frame each way. Both give the engine's curve, draw
+//! for draw.
 //!
 //! The `world-server` binary opens the iceoryx2 transport and hands it to [`World::new`];
 //! the protocol tests hand it an in-memory endpoint on a thread.
@@ -24,10 +35,8 @@ macro_rules! refuse {
 mod asynchronous;
 mod contact;
 mod control;
-mod plans;
 mod refusals;
 mod rounds;
-mod sync;
 
 pub use rounds::RoundProtocol;
 
@@ -62,7 +71,7 @@ pub struct WorldOptions {
     pub coordinator_wait: Duration,
     /// The coordinator as this process's parent, if it is.
     pub parent: ParentWatch,
-    /// How synchronous rounds are played (the curve is the same either way).
+    /// How far ahead synchronous rounds are planned (the curve is the same either way).
     pub rounds: RoundProtocol,
 }
 
@@ -129,11 +138,8 @@ pub struct World<T> {
     refused_now: u64,
     /// Agents of the swarm (an IGAPS stage may use fewer).
     agents: u32,
-    /// The batched round under way, and what batched rounds cost so far.
-    book: rounds::RoundBook,
-    round_stats: rounds::RoundStats,
-    /// The modules' plans of a planned episode.
-    plans: plans::PlanBook,
+    /// The synchronous rounds: the modules' plans, the look awaited, what rounds cost.
+    rounds: rounds::Rounds,
 }
 
 impl<T: Transport + StateBroadcast> World<T> {
@@ -150,9 +156,7 @@ impl<T: Transport + StateBroadcast> World<T> {
             refused_now: 0,
             agents,
             cfg,
-            book: Default::default(),
-            round_stats: Default::default(),
-            plans: Default::default(),
+            rounds: Default::default(),
         })
     }
 
@@ -256,13 +260,9 @@ impl<T: Transport + StateBroadcast> World<T> {
             });
         }
         self.summarize_refusals(None);
-        let before = self.round_stats;
+        let before = self.rounds.stats;
         match self.cfg.execution {
-            Execution::Sync => match self.opts.rounds {
-                RoundProtocol::Turns => self.run_sync(episode, beta)?,
-                RoundProtocol::Batched => self.run_batched(episode, beta)?,
-                RoundProtocol::Plans => self.run_planned(episode, beta)?,
-            },
+            Execution::Sync => self.run_sync(episode, beta)?,
             Execution::Async => self.run_async(episode, beta)?,
         }
         if self.cfg.learning == shared::config::Learning::Agreement {
@@ -292,8 +292,8 @@ impl<T: Transport + StateBroadcast> World<T> {
             failed: tally.failed,
             requests: tally.requests,
             refused: self.refused,
-            turn_frames: self.round_stats.frames - before.frames,
-            rechecks: self.round_stats.rechecks - before.rechecks,
+            turn_frames: self.rounds.stats.frames - before.frames,
+            rechecks: self.rounds.stats.rechecks - before.rechecks,
             views: self.played_views(),
         })
     }

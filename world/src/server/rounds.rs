@@ -1,32 +1,51 @@
-//! The synchronous episode in batched rounds: at each round's start the world tells every
-//! active module what it sees (`RoundStart`, all at once); the agents answer with the
-//! action they would take, each drawing its one uniform of the round; at a module's turn
-//! the world takes its proposal if the module still sees what it was told, and otherwise
-//! tells it the new view (`Recheck`) and takes the action it chooses again with the same
-//! draw (`Rechosen`). The turns, the draws, the counters and the curve are those of the
-//! turn-by-turn protocol (`sync.rs`), draw for draw; what changes is how often each
-//! process is woken: once per round and per recheck instead of once per turn.
+//! The synchronous episode on the world-server's side: T rounds, each in a fresh random
+//! order (the episode core's, which the engine plays too), each module observing just
+//! before its own turn. At a module's turn the world takes the round's planned action
+//! for what the module sees now, if it holds a plan of that view covering the round;
+//! otherwise it tells the module what it sees (`Look`, with the rounds a plan may cover
+//! and whether a table may answer) and waits for the answer: the module's actions for
+//! that view from the round on, each drawn with its round's uniform (`Plan`, a hot frame,
+//! up to the look's horizon), or for every view the module knows (`Table`, a control
+//! message, up to [`TABLE_ROUNDS`]). The turns, the draws, the counters and the curve
+//! are the engine's, draw for draw; a module's agent is woken only when it sees a view it
+//! has no plan for.
+//!
+//! [`RoundProtocol`] sets the horizon: `plans` (plans of up to [`PLAN_ROUNDS`] rounds, and
+//! tables unless the modules learn by agreement) or `turns` (one round, no table: a look
+//! and a one-action plan at every turn, one frame each way, the embedded module's
+//! pattern). With tables, the world reports each module's view at each round with the
+//! episode's end (`EpisodeDone::views`), so that the agent counts the plans played.
 
-use super::sync::TurnEnd;
 use super::{World, WorldError};
 use crate::episode::Turn;
-use shared::messages::agent_to_world::AgentToWorld;
+use shared::config::Learning;
+use shared::messages::agent_to_world::{AgentToWorld, Plan, Table};
 use shared::messages::world_to_agent::WorldToAgent;
-use shared::transport::{Incoming, StateBroadcast, Transport};
+use shared::messages::{decode, direction_of, Direction, NO_TURN, PLAN_ROUNDS, TABLE_ROUNDS};
+use shared::transport::{Incoming, Peer, StateBroadcast, Transport};
+use std::time::{Duration, Instant};
 
-/// How a synchronous round is played over the transport.
+/// How far ahead a synchronous round is planned (the curve is the same either way).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum RoundProtocol {
-    /// One `YourTurn` and one `Act` per turn, in the round's order.
+    /// A horizon of one round and no table: a `Look` and a one-action `Plan` at every
+    /// turn, in the round's order (one frame each way per turn).
     Turns,
-    /// Every module's observation at the round's start, the proposals back in any
-    /// order, a recheck only where a module's view changed before its turn.
-    Batched,
-    /// Each module's actions planned for the rounds to come under its view, asked again
-    /// only when its view changed or the plan ran out (`plans.rs`). The default: the
-    /// fastest of the three everywhere it was measured (BENCHMARKS.md).
+    /// Plans of up to [`PLAN_ROUNDS`] rounds under the module's view, and tables of every
+    /// view it knows; asked again only when its view changed or the plan ran out. The
+    /// default: the fastest everywhere it was measured (BENCHMARKS.md).
     #[default]
     Plans,
+}
+
+impl RoundProtocol {
+    /// The most rounds a plan may cover.
+    pub fn horizon(self) -> u32 {
+        match self {
+            RoundProtocol::Turns => 1,
+            RoundProtocol::Plans => PLAN_ROUNDS,
+        }
+    }
 }
 
 impl std::str::FromStr for RoundProtocol {
@@ -35,9 +54,8 @@ impl std::str::FromStr for RoundProtocol {
     fn from_str(s: &str) -> Result<RoundProtocol, String> {
         match s {
             "turns" => Ok(RoundProtocol::Turns),
-            "batched" => Ok(RoundProtocol::Batched),
             "plans" => Ok(RoundProtocol::Plans),
-            other => Err(format!("`{other}`: expected `turns`, `batched` or `plans`")),
+            other => Err(format!("`{other}`: expected `turns` or `plans`")),
         }
     }
 }
@@ -46,23 +64,9 @@ impl std::fmt::Display for RoundProtocol {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
             RoundProtocol::Turns => "turns",
-            RoundProtocol::Batched => "batched",
             RoundProtocol::Plans => "plans",
         })
     }
-}
-
-/// The round under way, module by module.
-#[derive(Clone, Debug, Default)]
-pub(super) struct RoundBook {
-    /// The round (its step) the book is for.
-    step: Option<u32>,
-    /// What each module was told it sees (`None`: not asked in this round).
-    told: Vec<Option<u32>>,
-    /// Each module's action, once it came.
-    answer: Vec<Option<u8>>,
-    /// A recheck sent and not yet answered.
-    rechecking: Vec<bool>,
 }
 
 /// What the synchronous rounds cost over the run (each episode's share goes to the
@@ -71,219 +75,391 @@ pub(super) struct RoundBook {
 pub(super) struct RoundStats {
     pub rounds: u64,
     pub turns: u64,
-    /// Frames to agents for their turns (`YourTurn`, `RoundStart`, `Recheck`).
+    /// Looks sent.
     pub frames: u64,
+    /// Looks at a module whose plan still covered the round (its view changed).
     pub rechecks: u64,
 }
 
-impl RoundBook {
-    fn open(&mut self, modules: usize, step: u32) {
-        self.step = Some(step);
-        self.told.clear();
-        self.told.resize(modules, None);
-        self.answer.clear();
-        self.answer.resize(modules, None);
-        self.rechecking.clear();
-        self.rechecking.resize(modules, false);
+/// The world's round state: every module's plans, the look awaiting its answer, the
+/// episode's views, and what the rounds cost.
+#[derive(Clone, Debug, Default)]
+pub(super) struct Rounds {
+    books: Vec<Book>,
+    /// The look awaiting its answer: (module, round, view).
+    awaiting: Option<(u32, u32, u16)>,
+    /// The answer that came.
+    answer: Option<Answer>,
+    /// Each module's view at each round, module by module (`NO_TURN`: no turn).
+    views: Vec<u16>,
+    /// Whether a table was taken this episode (the views are then reported).
+    tabled: bool,
+    /// The episode's horizon, and whether its looks allow a table.
+    horizon: u32,
+    tables: bool,
+    pub(super) stats: RoundStats,
+}
+
+#[derive(Clone, Debug)]
+enum Answer {
+    Plan(Plan),
+    Table(Table),
+}
+
+/// How the wait for a look's answer ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum LookEnd {
+    /// The module's plan or table came (its book holds it once taken).
+    Answered,
+    /// It became inert while the world waited (the coordinator said so, or it stayed
+    /// silent past the turn timeout and the coordinator is there to hear it).
+    Inert,
+    /// Nothing decisive yet.
+    Waiting,
+}
+
+/// One module's plans, by view.
+#[derive(Clone, Debug, Default)]
+struct Book {
+    /// Sorted by view.
+    entries: Vec<Entry>,
+    actions: Vec<u8>,
+    /// Whether the plans came with a table this episode. Without one the agent counts the
+    /// choices of its looks (no view report), so a look's plan replaces every other.
+    tabled: bool,
+}
+
+/// The plan of one view: the rounds `from..from + len`, its actions at `at..at + len`.
+#[derive(Clone, Copy, Debug)]
+struct Entry {
+    view: u16,
+    from: u32,
+    len: u32,
+    at: u32,
+}
+
+impl Rounds {
+    /// A synchronous episode of `modules` modules and `steps` rounds begins.
+    fn begin(&mut self, modules: usize, steps: usize, horizon: u32, tables: bool) {
+        self.books
+            .resize_with(modules.max(self.books.len()), Book::default);
+        self.books.iter_mut().for_each(Book::clear);
+        self.views.clear();
+        self.views.resize(modules * steps, NO_TURN);
+        self.tabled = false;
+        self.horizon = horizon;
+        self.tables = tables;
+    }
+}
+
+impl Book {
+    fn clear(&mut self) {
+        self.entries.clear();
+        self.actions.clear();
+        self.tabled = false;
+    }
+
+    /// The planned action of round `step` under `view`, if a plan covers it.
+    fn action(&self, view: u16, step: u32) -> Option<u8> {
+        let i = self.entries.binary_search_by_key(&view, |e| e.view).ok()?;
+        let e = self.entries[i];
+        let k = step.checked_sub(e.from).filter(|&k| k < e.len)?;
+        self.actions.get((e.at + k) as usize).copied()
+    }
+
+    /// Whether some plan still covers round `step` (a look then means a new view).
+    fn covers(&self, step: u32) -> bool {
+        self.entries
+            .iter()
+            .any(|e| step >= e.from && step - e.from < e.len)
+    }
+
+    /// Takes `actions` as the plan of `view` from round `from` (in place of its old one;
+    /// in place of all, without a table).
+    fn put(&mut self, view: u16, from: u32, actions: &[u8]) {
+        if !self.tabled {
+            self.clear();
+        }
+        let entry = Entry {
+            view,
+            from,
+            len: actions.len() as u32,
+            at: self.actions.len() as u32,
+        };
+        self.actions.extend_from_slice(actions);
+        match self.entries.binary_search_by_key(&view, |e| e.view) {
+            Ok(i) => self.entries[i] = entry,
+            Err(i) => self.entries.insert(i, entry),
+        }
+    }
+
+    /// Takes a table in place of every plan held.
+    fn take_table(&mut self, t: &Table) {
+        self.clear();
+        self.actions.extend_from_slice(&t.actions);
+        self.entries
+            .extend(t.views.iter().enumerate().map(|(i, &view)| Entry {
+                view,
+                from: t.from,
+                len: t.rounds,
+                at: i as u32 * t.rounds,
+            }));
+        self.tabled = true;
     }
 }
 
 impl<T: Transport + StateBroadcast> World<T> {
-    /// One synchronous episode in batched rounds (see the module docs).
-    pub(super) fn run_batched(&mut self, episode: u32, beta: f64) -> Result<(), WorldError> {
+    /// One synchronous episode (see the module docs); the lattice is published after
+    /// every round.
+    pub(super) fn run_sync(&mut self, episode: u32, beta: f64) -> Result<(), WorldError> {
         self.core.begin();
-        self.book.step = None;
+        let steps = self.cfg.steps as usize;
+        let tables = self.opts.rounds == RoundProtocol::Plans
+            && self.cfg.learning != Learning::Agreement;
+        let (n, horizon) = (self.core.modules() as usize, self.opts.rounds.horizon());
+        self.rounds.begin(n, steps, horizon, tables);
         loop {
             match self.core.next_turn() {
                 Turn::Act { module: id, step } => {
-                    if self.book.step != Some(step) {
-                        self.open_round(episode, step, beta)?;
-                    }
-                    if let Some(action) = self.batched_turn(id, episode, step, beta)? {
-                        self.core.apply(id, usize::from(action));
-                        self.round_stats.turns += 1;
-                    }
+                    // Every observation model has fewer than 2^16 views.
+                    let now = self.core.observe(id) as u16;
+                    let book = &self.rounds.books[id as usize];
+                    let action = match book.action(now, step) {
+                        Some(a) => a,
+                        None => {
+                            if book.covers(step) {
+                                self.rounds.stats.rechecks += 1;
+                            }
+                            if !self.look(id, episode, step, now, beta)? {
+                                self.rounds.books[id as usize].clear();
+                                continue;
+                            }
+                            match self.rounds.books[id as usize].action(now, step) {
+                                Some(a) => a,
+                                // A taken answer always plans the looked-at view.
+                                None => continue,
+                            }
+                        }
+                    };
+                    self.rounds.views[id as usize * steps + step as usize] = now;
+                    self.core.apply(id, usize::from(action));
+                    self.rounds.stats.turns += 1;
                 }
-                Turn::RoundEnd { step } => self.publish(episode, step),
+                Turn::RoundEnd { step } => {
+                    self.rounds.stats.rounds += 1;
+                    // Most turns wait for no message: what came meanwhile (the
+                    // coordinator's orders, strays) is taken once a round.
+                    while let Some(msg) = self.t.try_recv()? {
+                        self.take_round_message(msg, episode, None)?;
+                    }
+                    self.publish(episode, step)
+                }
                 Turn::EpisodeEnd => return Ok(()),
             }
         }
     }
 
-    /// Round `step` begins: every active module is told what it sees.
-    fn open_round(&mut self, episode: u32, step: u32, beta: f64) -> Result<(), WorldError> {
-        let n = self.core.modules() as usize;
-        self.book.open(n, step);
-        self.round_stats.rounds += 1;
-        let order = self.core.round_order().to_vec();
-        for id in order {
-            if self.core.is_inert(id) {
-                continue;
-            }
-            self.tell_round_start(id, episode, step, beta)?;
+    /// The views of the episode just played, if the agents need them (a table was taken).
+    pub(super) fn played_views(&mut self) -> Vec<u16> {
+        if std::mem::take(&mut self.rounds.tabled) {
+            std::mem::take(&mut self.rounds.views)
+        } else {
+            Vec::new()
         }
-        Ok(())
     }
 
-    fn tell_round_start(
+    /// Tells module `id` what it sees from round `step` on and waits for its plan or its
+    /// table, which its book then holds; `false` if it became inert.
+    fn look(
         &mut self,
         id: u32,
         episode: u32,
         step: u32,
+        observation: u16,
         beta: f64,
     ) -> Result<bool, WorldError> {
-        let observation = self.core.observe(id);
-        let msg = WorldToAgent::RoundStart {
+        let msg = WorldToAgent::Look {
             module: id,
             episode,
             step,
-            observation,
+            observation: u32::from(observation),
             beta,
-        };
-        let sent = self.send_to_agent(id, episode, &msg)?;
-        if sent {
-            self.book.told[id as usize] = Some(observation);
-            self.round_stats.frames += 1;
-        }
-        Ok(sent)
-    }
-
-    /// Module `id`'s turn in round `step`: its proposal, or its choice again if its view
-    /// changed since it was told; `None` if it became inert.
-    fn batched_turn(
-        &mut self,
-        id: u32,
-        episode: u32,
-        step: u32,
-        beta: f64,
-    ) -> Result<Option<u8>, WorldError> {
-        let i = id as usize;
-        // A module made active again in the middle of the round was not told: it is
-        // now, and its answer is the turn's.
-        if self.book.told[i].is_none() && !self.tell_round_start(id, episode, step, beta)? {
-            return Ok(None);
-        }
-        let TurnEnd::Acted(proposed) = self.await_answer(id, episode, step)? else {
-            return Ok(None);
-        };
-        let now = self.core.observe(id);
-        if self.book.told[i] == Some(now) {
-            return Ok(Some(proposed));
-        }
-        self.round_stats.rechecks += 1;
-        let msg = WorldToAgent::Recheck {
-            module: id,
-            episode,
-            step,
-            observation: now,
+            horizon: self.rounds.horizon,
+            tables: self.rounds.tables,
         };
         if !self.send_to_agent(id, episode, &msg)? {
-            return Ok(None);
+            return Ok(false);
         }
-        self.round_stats.frames += 1;
-        self.book.told[i] = Some(now);
-        self.book.answer[i] = None;
-        self.book.rechecking[i] = true;
-        match self.await_answer(id, episode, step)? {
-            TurnEnd::Acted(a) => Ok(Some(a)),
-            _ => Ok(None),
+        self.rounds.stats.frames += 1;
+        self.rounds.awaiting = Some((id, step, observation));
+        self.rounds.answer = None;
+        let end = self.await_answer(id, episode, step);
+        self.rounds.awaiting = None;
+        let answer = self.rounds.answer.take();
+        if end? != LookEnd::Answered {
+            return Ok(false);
         }
-    }
-
-    /// Waits until module `id`'s answer for (episode, step) is in, keeping the other
-    /// modules' proposals that come meanwhile; refuses and counts anything else.
-    fn await_answer(&mut self, id: u32, episode: u32, step: u32) -> Result<TurnEnd, WorldError> {
-        if self.core.is_inert(id) {
-            return Ok(TurnEnd::Inert);
-        }
-        let answered =
-            |w: &Self| w.book.answer[id as usize].map_or(TurnEnd::Waiting, TurnEnd::Acted);
-        if let end @ TurnEnd::Acted(_) = answered(self) {
-            return Ok(end);
-        }
-        self.await_turn(id, episode, step, |w, msg| {
-            match w.take_answer(msg, id, episode, step)? {
-                TurnEnd::Inert => Ok(TurnEnd::Inert),
-                _ => Ok(answered(w)),
+        let book = &mut self.rounds.books[id as usize];
+        match answer {
+            Some(Answer::Plan(plan)) => book.put(observation, step, plan.as_slice()),
+            Some(Answer::Table(t)) => {
+                book.take_table(&t);
+                self.rounds.tabled = true;
             }
-        })
+            None => return Ok(false),
+        }
+        Ok(true)
     }
 
-    /// One message while the round (episode, step) is under way and module `id`'s answer
-    /// is awaited: a proposal or a rechosen action is booked; `Inert` if module `id`
-    /// became inert.
-    fn take_answer(
+    /// Waits while module `id`'s look in (episode, step) is unanswered: every message is
+    /// taken until the answer comes or the module becomes inert; past the turn timeout
+    /// the module is reported silent.
+    fn await_answer(&mut self, id: u32, episode: u32, step: u32) -> Result<LookEnd, WorldError> {
+        let started = Instant::now();
+        loop {
+            // The turn timeout is checked after every message too, not only when the
+            // inbox is quiet: a flood from other agents must not hide a silent one.
+            if let Some(msg) = self.t.recv(Duration::from_millis(200))? {
+                let end = self.take_round_message(msg, episode, Some(id))?;
+                if end != LookEnd::Waiting {
+                    return Ok(end);
+                }
+            }
+            if started.elapsed() > self.opts.turn_timeout {
+                return self.turn_timed_out(id, episode, step);
+            }
+        }
+    }
+
+    /// Module `id` let its turn in (episode, step) pass the timeout: the coordinator
+    /// decides (kill and restart, inert, or abort) and meanwhile the module is a passive
+    /// block; without a coordinator the world stops.
+    fn turn_timed_out(&mut self, id: u32, episode: u32, step: u32) -> Result<LookEnd, WorldError> {
+        if !self.coordinator_alive()? {
+            return Err(WorldError::AgentSilent {
+                module: id,
+                episode,
+                step,
+                timeout: self.opts.turn_timeout,
+                alive: self.t.peer_alive(Peer::Agent(id))?,
+            });
+        }
+        // The coordinator decides; whether the process lives it knows better (its child's
+        // exit), so no scan of the transport's nodes here.
+        tracing::warn!(id, step, "synchronous turn");
+        self.report_silent(id, episode)?;
+        Ok(LookEnd::Inert)
+    }
+
+    /// One message in a synchronous episode: the awaited plan (`Answered`), the news that
+    /// the awaited module `awaited` is inert (`Inert`), a module made inert (its plans
+    /// dropped), or anything else refused and counted.
+    fn take_round_message(
         &mut self,
         msg: Incoming,
-        id: u32,
         episode: u32,
-        step: u32,
-    ) -> Result<TurnEnd, WorldError> {
+        awaited: Option<u32>,
+    ) -> Result<LookEnd, WorldError> {
         match msg {
             Incoming::Hot(f) if !self.sent_by_its_module(&f) => {}
             Incoming::Hot(f) => match AgentToWorld::decode(&f, self.cfg.actions.count()) {
-                Ok(m @ (AgentToWorld::Act { .. } | AgentToWorld::Rechosen { .. })) => {
-                    self.book_answer(m, episode, step)
+                Ok(AgentToWorld::Plan {
+                    module,
+                    episode: e,
+                    step,
+                    plan,
+                }) if e == episode
+                    && self.rounds.awaiting.is_some_and(|(m, s, _)| (m, s) == (module, step))
+                    && self.rounds.answer.is_none()
+                    // as many rounds as are left, up to the horizon
+                    && plan.as_slice().len()
+                        == self.rounds.horizon.min(self.cfg.steps.saturating_sub(step)) as usize =>
+                {
+                    self.rounds.answer = Some(Answer::Plan(plan));
+                    return Ok(LookEnd::Answered);
                 }
                 other => {
-                    refuse!(self, ?other, "request refused: not an answer of this round");
+                    refuse!(self, ?other, "request refused: not the plan awaited");
                 }
             },
+            Incoming::Ctrl(bytes)
+                if direction_of(&bytes) == Some(Direction::AgentToWorld as u8) =>
+            {
+                if self.take_table(&bytes, episode) {
+                    return Ok(LookEnd::Answered);
+                }
+            }
             Incoming::Ctrl(_) if !self.sent_by_the_coordinator() => {}
             Incoming::Ctrl(bytes) => {
-                if self.control_mid_episode(&bytes)? == Some(id) {
-                    return Ok(TurnEnd::Inert);
+                if let Some(m) = self.control_mid_episode(&bytes)? {
+                    if let Some(book) = self.rounds.books.get_mut(m as usize) {
+                        book.clear();
+                    }
+                    if awaited == Some(m) {
+                        return Ok(LookEnd::Inert);
+                    }
                 }
             }
         }
-        Ok(TurnEnd::Waiting)
+        Ok(LookEnd::Waiting)
     }
 
-    /// Books a proposal (`Act`, once per module and round, from a module told of it) or a
-    /// rechosen action (`Rechosen`, after a recheck); refuses anything else.
-    fn book_answer(&mut self, m: AgentToWorld, episode: u32, step: u32) {
-        let (module, e, s, action, rechosen) = match m {
-            AgentToWorld::Act {
-                module,
-                episode,
-                step,
-                action,
-            } => (module, episode, step, action, false),
-            AgentToWorld::Rechosen {
-                module,
-                episode,
-                step,
-                action,
-            } => (module, episode, step, action, true),
-            _ => return,
+    /// An agent's table: taken as the awaited answer if it is one (its sender's, for the
+    /// look awaited, in rounds that allow tables, well formed, planning the looked-at
+    /// view); refused and counted else.
+    fn take_table(&mut self, bytes: &[u8], episode: u32) -> bool {
+        let sender = self.t.last_sender();
+        let t: Table = match decode(Direction::AgentToWorld, bytes) {
+            Ok(t) => t,
+            Err(e) => {
+                refuse!(self, ?sender, error = %e, "table refused: it does not decode");
+                return false;
+            }
         };
-        let i = module as usize;
-        let current = e == episode && s == step && i < self.book.told.len();
-        if current && self.core.is_inert(module) {
-            // Told of the round before it became inert: its answer is moot.
-            tracing::debug!(module, step, "answer of a module made inert; dropped");
-            return;
-        }
-        let expected = current
-            && self.book.told[i].is_some()
-            && self.book.answer[i].is_none()
-            && self.book.rechecking[i] == rechosen;
-        if !expected {
+        let Some((m, s, view)) = self.rounds.awaiting else {
             refuse!(
                 self,
-                ?m,
-                round = step,
-                "request refused: not an answer this round awaits"
+                ?sender,
+                module = t.module,
+                "table refused: no look awaits it"
             );
-            return;
+            return false;
+        };
+        let rounds = TABLE_ROUNDS.min(self.cfg.steps.saturating_sub(s));
+        let why = if sender != Some(Peer::Agent(t.module)) {
+            Some("its sender is not that module's agent".to_string())
+        } else if (t.module, t.episode, t.from) != (m, episode, s) || self.rounds.answer.is_some()
+        {
+            Some("not the answer to the look awaited".to_string())
+        } else if !self.rounds.tables {
+            Some("these rounds take no table".to_string())
+        } else if t.rounds != rounds {
+            Some(format!("{} rounds, {rounds} expected", t.rounds))
+        } else if let Err(e) = t.validate(self.cfg.observation.count(), self.cfg.actions.count()) {
+            Some(e)
+        } else if t.plan_of(view).is_none() {
+            Some("no plan of the looked-at view".to_string())
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            refuse!(
+                self,
+                ?sender,
+                module = t.module,
+                episode = t.episode,
+                step = t.from,
+                "table refused: {why}"
+            );
+            return false;
         }
-        self.book.answer[i] = Some(action);
-        self.book.rechecking[i] = false;
+        self.rounds.answer = Some(Answer::Table(t));
+        true
     }
 
     /// Logs what the synchronous rounds cost over the run.
     pub(super) fn log_round_stats(&self) {
-        let s = self.round_stats;
+        let s = self.rounds.stats;
         if s.turns == 0 {
             return;
         }
@@ -293,7 +469,7 @@ impl<T: Transport + StateBroadcast> World<T> {
             turns = s.turns,
             frames = s.frames,
             rechecks = s.rechecks,
-            "synchronous rounds: {:.1} % of the turns asked again",
+            "synchronous rounds: {:.1} % of the turns looked at again",
             100.0 * s.rechecks as f64 / s.turns as f64
         );
     }
@@ -305,13 +481,43 @@ mod tests {
 
     #[test]
     fn round_protocols_parse_and_print() {
-        for p in [
-            RoundProtocol::Turns,
-            RoundProtocol::Batched,
-            RoundProtocol::Plans,
-        ] {
+        for p in [RoundProtocol::Turns, RoundProtocol::Plans] {
             assert_eq!(p.to_string().parse::<RoundProtocol>(), Ok(p));
         }
-        assert!("both".parse::<RoundProtocol>().is_err());
+        assert!("batched".parse::<RoundProtocol>().is_err());
+        assert_eq!(RoundProtocol::Turns.horizon(), 1);
+    }
+
+    #[test]
+    fn a_book_plays_the_plan_of_the_view_seen() {
+        let mut b = Book::default();
+        b.take_table(&Table {
+            module: 0,
+            episode: 0,
+            from: 4,
+            rounds: 3,
+            views: vec![2, 7],
+            actions: vec![1, 2, 3, 4, 5, 6],
+        });
+        assert_eq!(b.action(2, 4), Some(1));
+        assert_eq!(b.action(7, 6), Some(6));
+        assert_eq!(b.action(7, 7), None, "past the table");
+        assert_eq!(b.action(7, 3), None, "before it");
+        assert_eq!(b.action(3, 5), None, "a view it has no plan of");
+        assert!(b.covers(6) && !b.covers(7));
+        // a new view's plan joins the table's
+        b.put(3, 5, &[8, 8]);
+        assert_eq!(b.action(3, 6), Some(8));
+        assert_eq!(b.action(2, 5), Some(2));
+        // without a table a look's plan replaces every other
+        b.clear();
+        b.put(2, 0, &[1, 1]);
+        b.put(7, 1, &[5]);
+        assert_eq!(b.action(2, 1), None);
+        assert_eq!(b.action(7, 1), Some(5));
+        // a horizon of one round: the plan of the turn alone
+        b.put(7, 2, &[3]);
+        assert_eq!(b.action(7, 2), Some(3));
+        assert!(!b.covers(3));
     }
 }
