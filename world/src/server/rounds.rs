@@ -214,8 +214,8 @@ impl<T: Transport + StateBroadcast> World<T> {
     pub(super) fn run_sync(&mut self, episode: u32, beta: f64) -> Result<(), WorldError> {
         self.core.begin();
         let steps = self.cfg.steps as usize;
-        let tables = self.opts.rounds == RoundProtocol::Plans
-            && self.cfg.learning != Learning::Agreement;
+        let tables =
+            self.opts.rounds == RoundProtocol::Plans && self.cfg.learning != Learning::Agreement;
         let (n, horizon) = (self.core.modules() as usize, self.opts.rounds.horizon());
         self.rounds.begin(n, steps, horizon, tables);
         loop {
@@ -428,8 +428,7 @@ impl<T: Transport + StateBroadcast> World<T> {
         let rounds = TABLE_ROUNDS.min(self.cfg.steps.saturating_sub(s));
         let why = if sender != Some(Peer::Agent(t.module)) {
             Some("its sender is not that module's agent".to_string())
-        } else if (t.module, t.episode, t.from) != (m, episode, s) || self.rounds.answer.is_some()
-        {
+        } else if (t.module, t.episode, t.from) != (m, episode, s) || self.rounds.answer.is_some() {
             Some("not the answer to the look awaited".to_string())
         } else if !self.rounds.tables {
             Some("these rounds take no table".to_string())
