@@ -453,7 +453,7 @@ done
 for k in 6 70; do
     l=$(load)
     line=$("$B/examples/ipc_pingpong" $((PP_ROUNDS / k)) --fanout "$k" --place one-core | tee -a "$OUT/pingpong-fanout.txt" | grep '^\[fanout')
-    echo "  a batched round's pattern, one core (load $l): $line"
+    echo "  a fan-out (the batched rounds' pattern), one core (load $l): $line"
 done
 # The event that wakes a process: the transport's futex (transport-ipc/src/futex_event.rs)
 # against iceoryx2's own unix datagram socket, on bare ports, in turn (three pairs).

@@ -9,16 +9,16 @@
 //! mask), `--place spread` the world to the first core and the agent to the last (a
 //! wake-up across cores every message); without it the kernel places them.
 //!
-//! `--fanout K` plays the batched synchronous round's pattern instead: K agent processes,
-//! and each round the world sends every one of them a frame and then takes their K
+//! `--fanout K` plays a fan-out pattern instead (that of the batched rounds the swarm had
+//! until issue 22, kept as a transport measurement): K agent processes, and each round the world sends every one of them a frame and then takes their K
 //! answers; it reports the time per answer and how often the world was woken per round
 //! (1 if it slept through the agents' answers until the last).
 //!
 //! `--agents N` lays the swarm out for N agents (the world's outboxes, buffer sizes and
 //! service limits as in a swarm of N, the child playing agent 0) and waits the way the
 //! swarm does (world `recv` 200 ms slices, agent `recv` 250 ms slices): the message
-//! pattern of one synchronous turn, world -> agent `YourTurn` hot frame, agent -> world
-//! `Act` hot frame, between two processes. `scripts/bench.sh` compares the swarm with it.
+//! pattern of one synchronous turn in the turn-by-turn setting (`--rounds turns`), world ->
+//! agent `Look` hot frame, agent -> world one-action `Plan` hot frame, between two processes. `scripts/bench.sh` compares the swarm with it.
 //!
 //! The parent ("world") re-executes this binary as the child ("agent-0"),
 //! sends `ROUNDS` (default 200000) hot frames one at a time and waits for each
@@ -45,7 +45,7 @@ type Error = Box<dyn std::error::Error>;
 
 const TIMEOUT: Duration = Duration::from_secs(10);
 /// The swarm's waiting slices: the world-server's `recv` while awaiting an action, and the
-/// agent's `recv` between turns (world/src/server/sync.rs, agent/src/node/clock.rs).
+/// agent's `recv` between turns (world/src/server/rounds.rs, agent/src/node/clock.rs).
 const WORLD_SLICE: Duration = Duration::from_millis(200);
 const AGENT_SLICE: Duration = Duration::from_millis(250);
 
@@ -346,7 +346,7 @@ fn parent(layout: &SwarmLayout, rounds: u32, idle: Duration, placed: &Placed) ->
     Ok(())
 }
 
-/// The batched round's pattern: every round the world sends each of the `k` agents a
+/// The fan-out pattern (the batched rounds' until issue 22): every round the world sends each of the `k` agents a
 /// frame, then takes their `k` answers (in whatever order they come).
 fn fanout_parent(layout: &SwarmLayout, rounds: u32, k: u32, placed: &Placed) -> Result<(), Error> {
     let mut world: IpcTransport = IpcTransport::open(layout, Peer::World, &IpcOptions::default())?;
