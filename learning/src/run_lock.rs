@@ -18,9 +18,10 @@
 
 use crate::output::RunDir;
 use anyhow::{bail, Context, Result};
+use rustix::fs::{flock, FlockOperation};
+use rustix::io::Errno;
 use shared::transport::stamp::ProcessStamp;
 use std::io::{Read, Seek, Write};
-use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 
 /// The lock file in a run directory.
@@ -147,11 +148,10 @@ impl RunLock {
                 .truncate(false)
                 .open(&path)
                 .with_context(|| format!("opening the lock file {}", path.display()))?;
-            // SAFETY: flock on a descriptor we own; no memory is touched.
-            if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-                let err = std::io::Error::last_os_error();
-                if err.raw_os_error() != Some(libc::EWOULDBLOCK) {
-                    return Err(err).with_context(|| format!("locking {}", path.display()));
+            if let Err(err) = flock(&file, FlockOperation::NonBlockingLockExclusive) {
+                if err != Errno::WOULDBLOCK {
+                    return Err(std::io::Error::from(err))
+                        .with_context(|| format!("locking {}", path.display()));
                 }
                 let mut text = String::new();
                 let _ = file.read_to_string(&mut text);

@@ -27,6 +27,9 @@ pub enum CpuListError {
 /// Cores a set may name (the size of Linux's `cpu_set_t`).
 pub const MAX_CORES: usize = 1024;
 
+#[cfg(target_os = "linux")]
+const _: () = assert!(MAX_CORES <= rustix::thread::CpuSet::MAX_CPU);
+
 impl CpuSet {
     /// The set of `cores` (any order, repeats allowed); `None` if empty.
     pub fn new(cores: impl IntoIterator<Item = usize>) -> Option<CpuSet> {
@@ -109,20 +112,8 @@ impl CpuSet {
     pub fn of_task(tid: u32) -> std::io::Result<CpuSet> {
         #[cfg(target_os = "linux")]
         {
-            // SAFETY: a zeroed cpu_set_t is a valid empty set; sched_getaffinity writes at
-            // most its size.
-            let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
-            let rc = unsafe {
-                libc::sched_getaffinity(
-                    tid as libc::pid_t,
-                    std::mem::size_of::<libc::cpu_set_t>(),
-                    &mut set,
-                )
-            };
-            if rc != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            let cores = (0..MAX_CORES).filter(|&c| unsafe { libc::CPU_ISSET(c, &set) });
+            let set = rustix::thread::sched_getaffinity(pid(tid))?;
+            let cores = (0..MAX_CORES).filter(|&c| set.is_set(c));
             CpuSet::new(cores).ok_or_else(|| std::io::Error::other("empty affinity mask"))
         }
         #[cfg(not(target_os = "linux"))]
@@ -181,11 +172,17 @@ impl fmt::Display for CpuSet {
     }
 }
 
+/// Task `tid` as the scheduler's calls name it (`None`, the calling thread, for 0).
+#[cfg(target_os = "linux")]
+fn pid(tid: u32) -> Option<rustix::process::Pid> {
+    rustix::process::Pid::from_raw(tid as i32)
+}
+
 /// A [`CpuSet`] in the kernel's form, to apply between fork and exec.
 #[derive(Clone, Copy)]
 pub struct Affinity {
     #[cfg(target_os = "linux")]
-    set: libc::cpu_set_t,
+    set: rustix::thread::CpuSet,
 }
 
 impl fmt::Debug for Affinity {
@@ -198,11 +195,10 @@ impl Affinity {
     fn of(cpus: &CpuSet) -> Affinity {
         #[cfg(target_os = "linux")]
         {
-            // SAFETY: a zeroed cpu_set_t is a valid empty set; every core is below
-            // MAX_CORES (the set's capacity), checked by CPU_SET itself too.
-            let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+            // Every core is below MAX_CORES (the set's capacity).
+            let mut set = rustix::thread::CpuSet::new();
             for &c in cpus.cores() {
-                unsafe { libc::CPU_SET(c, &mut set) };
+                set.set(c);
             }
             Affinity { set }
         }
@@ -218,18 +214,8 @@ impl Affinity {
     pub fn apply(&self, tid: u32) -> std::io::Result<()> {
         #[cfg(target_os = "linux")]
         {
-            // SAFETY: sched_setaffinity reads the set we own; async-signal-safe.
-            let rc = unsafe {
-                libc::sched_setaffinity(
-                    tid as libc::pid_t,
-                    std::mem::size_of::<libc::cpu_set_t>(),
-                    &self.set,
-                )
-            };
-            if rc != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
+            // One system call on the set we own; async-signal-safe.
+            Ok(rustix::thread::sched_setaffinity(pid(tid), &self.set)?)
         }
         #[cfg(not(target_os = "linux"))]
         {

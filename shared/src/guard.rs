@@ -66,13 +66,13 @@ impl ParentWatch {
 /// The signal the world-server asks for when the coordinator dies: it catches it, closes
 /// its endpoint and removes the run's files once the agents are gone.
 #[cfg(target_os = "linux")]
-pub const WORLD_PARENT_DEATH_SIGNAL: i32 = libc::SIGTERM;
+pub const WORLD_PARENT_DEATH_SIGNAL: i32 = rustix::process::Signal::TERM.as_raw();
 #[cfg(not(target_os = "linux"))]
 pub const WORLD_PARENT_DEATH_SIGNAL: i32 = 15;
 
 /// The signal an agent asks for when the coordinator dies: the kernel ends it at once.
 #[cfg(target_os = "linux")]
-pub const AGENT_PARENT_DEATH_SIGNAL: i32 = libc::SIGKILL;
+pub const AGENT_PARENT_DEATH_SIGNAL: i32 = rustix::process::Signal::KILL.as_raw();
 #[cfg(not(target_os = "linux"))]
 pub const AGENT_PARENT_DEATH_SIGNAL: i32 = 9;
 
@@ -96,19 +96,13 @@ pub fn die_with_supervisor(signal: i32) -> std::io::Result<()> {
     };
     #[cfg(target_os = "linux")]
     {
-        // SAFETY: prctl with integer arguments; no memory is touched.
-        let r = unsafe {
-            libc::prctl(
-                libc::PR_SET_PDEATHSIG,
-                signal as libc::c_ulong,
-                0 as libc::c_ulong,
-                0 as libc::c_ulong,
-                0 as libc::c_ulong,
+        let signal = rustix::process::Signal::from_named_raw(signal).ok_or_else(|| {
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("{signal} is not a signal"),
             )
-        };
-        if r != 0 {
-            return Err(std::io::Error::last_os_error());
-        }
+        })?;
+        rustix::process::set_parent_process_death_signal(Some(signal))?;
     }
     #[cfg(not(target_os = "linux"))]
     let _ = signal;

@@ -33,6 +33,8 @@ use iceoryx2_cal::event::{
     ListenerCreateError, ListenerWaitError, NotifierNotifyError, NotifierOpenError,
 };
 use iceoryx2_cal::named_concept::{NamedConceptPathHintRemoveError, NamedConceptRemoveError};
+use rustix::io::Errno;
+use rustix::thread::futex;
 
 /// The futex word and its sleepers, in the event's shared memory.
 #[derive(Debug)]
@@ -54,29 +56,6 @@ impl FutexMgmt {
 // SAFETY: two `u32` atomics, no pointers: the same layout in every process.
 unsafe impl ZeroCopySend for FutexMgmt {}
 
-/// `futex(op)` on `word`, shared between processes (not `FUTEX_PRIVATE`).
-fn futex(word: &AtomicU32, op: libc::c_int, val: u32, timeout: Option<Duration>) -> libc::c_long {
-    let ts = timeout.map(|t| libc::timespec {
-        tv_sec: t.as_secs().min(libc::time_t::MAX as u64) as libc::time_t,
-        tv_nsec: t.subsec_nanos() as libc::c_long,
-    });
-    let ts_ptr = ts
-        .as_ref()
-        .map_or(core::ptr::null(), |t| t as *const libc::timespec);
-    // SAFETY: `word` is a live, aligned u32; the kernel reads `ts_ptr` only for a wait.
-    unsafe {
-        libc::syscall(
-            libc::SYS_futex,
-            word.as_ptr(),
-            op,
-            val,
-            ts_ptr,
-            core::ptr::null::<u32>(),
-            0u32,
-        )
-    }
-}
-
 /// Adds a token and wakes the sleepers, if any.
 fn notify(m: &FutexMgmt) {
     // A listener that never consumes (it died) only makes the count saturate.
@@ -84,7 +63,8 @@ fn notify(m: &FutexMgmt) {
         .count
         .fetch_update(SeqCst, SeqCst, |c| Some(c.saturating_add(1)));
     if m.waiters.load(SeqCst) > 0 {
-        futex(&m.count, libc::FUTEX_WAKE, i32::MAX as u32, None);
+        // Shared between processes: no `futex::Flags::PRIVATE`.
+        let _ = futex::wake(&m.count, futex::Flags::empty(), i32::MAX as u32);
     }
 }
 
@@ -103,23 +83,26 @@ fn wait(m: &FutexMgmt, timeout: Option<Duration>) -> Result<(), ListenerWaitErro
         }
         m.waiters.fetch_add(1, SeqCst);
         let r = if m.count.load(SeqCst) == 0 {
-            futex(&m.count, libc::FUTEX_WAIT, 0, timeout)
+            let ts = timeout.map(|t| futex::Timespec {
+                tv_sec: t.as_secs().min(i64::MAX as u64) as i64,
+                tv_nsec: i64::from(t.subsec_nanos()),
+            });
+            futex::wait(&m.count, futex::Flags::empty(), 0, ts.as_ref())
         } else {
-            0
+            Ok(())
         };
         m.waiters.fetch_sub(1, SeqCst);
-        if r == -1 {
-            match std::io::Error::last_os_error().raw_os_error() {
-                // A token came before the kernel looked: take it.
-                Some(libc::EAGAIN) => continue,
-                // The time is up: take a token that came meanwhile, if any.
-                Some(libc::ETIMEDOUT) => {
-                    m.count.swap(0, SeqCst);
-                    return Ok(());
-                }
-                Some(libc::EINTR) => return Err(ListenerWaitError::InterruptSignal),
-                _ => return Err(ListenerWaitError::InternalFailure),
+        match r {
+            Ok(()) => {}
+            // A token came before the kernel looked: take it.
+            Err(Errno::AGAIN) => continue,
+            // The time is up: take a token that came meanwhile, if any.
+            Err(Errno::TIMEDOUT) => {
+                m.count.swap(0, SeqCst);
+                return Ok(());
             }
+            Err(Errno::INTR) => return Err(ListenerWaitError::InterruptSignal),
+            Err(_) => return Err(ListenerWaitError::InternalFailure),
         }
         if timeout.is_some() {
             // Woken: take the token, or end early without one (see above).

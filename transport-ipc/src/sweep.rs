@@ -96,7 +96,6 @@ pub fn leave_orphaned(run_id: &str, parent: &shared::guard::ParentWatch, patienc
 struct SweepLock(#[allow(dead_code)] Option<std::fs::File>);
 
 fn sweep_lock() -> SweepLock {
-    use std::os::fd::AsRawFd;
     let dir = match ipc::prefix_config("rl-x_", &IpcOptions::default()) {
         Ok(c) => PathBuf::from(c.global.root_path().to_string()),
         Err(_) => return SweepLock(None),
@@ -118,8 +117,7 @@ fn sweep_lock() -> SweepLock {
     };
     let t0 = Instant::now();
     loop {
-        // SAFETY: flock on a descriptor we own; no memory is touched.
-        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } == 0 {
+        if rustix::fs::flock(&file, rustix::fs::FlockOperation::NonBlockingLockExclusive).is_ok() {
             return SweepLock(Some(file));
         }
         if t0.elapsed() > LOCK_PATIENCE {
