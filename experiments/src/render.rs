@@ -170,7 +170,10 @@ pub fn write_strip(tr: &Trajectory, k: usize, path: &Path) -> Result<(), RenderE
             top,
             &format!("t = {t}  ({:+.1})", tr.displacement(t)),
         )
-        .map_err(de)?;
+        .map_err(|e| match e {
+            world::draw::DrawError::Draw(m) => de(m),
+            other => de(other.to_string()),
+        })?;
     }
     root.present().map_err(|x| de(x.to_string()))?;
     Ok(())

@@ -41,6 +41,17 @@ pub enum EngineError {
     Policy(#[from] agent::init::InitError),
 }
 
+/// Generator states that do not fit the engine ([`Engine::set_rng_states`]).
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum RngStateError {
+    #[error("{have} module generator states for {modules} modules")]
+    Count { have: usize, modules: usize },
+    #[error("a module generator state does not decode")]
+    Module,
+    #[error("the world generator state does not decode")]
+    World,
+}
+
 pub use agent::init::initial_policy;
 
 /// One module's turn of a synchronous episode as the engine played it (see
@@ -325,18 +336,21 @@ impl Engine {
     }
 
     /// Restores the generators saved by [`Engine::rng_states`].
-    pub fn set_rng_states(&mut self, modules: &[Vec<u8>], world: &[u8]) -> Result<(), String> {
+    pub fn set_rng_states(
+        &mut self,
+        modules: &[Vec<u8>],
+        world: &[u8],
+    ) -> Result<(), RngStateError> {
         if modules.len() != self.module_rngs.len() {
-            return Err(format!(
-                "{} module generator states for {} modules",
-                modules.len(),
-                self.module_rngs.len()
-            ));
+            return Err(RngStateError::Count {
+                have: modules.len(),
+                modules: self.module_rngs.len(),
+            });
         }
         let restored: Option<Vec<Pcg64Mcg>> = modules.iter().map(|m| rng::load_state(m)).collect();
-        self.module_rngs = restored.ok_or("a module generator state does not decode")?;
+        self.module_rngs = restored.ok_or(RngStateError::Module)?;
         self.core
-            .set_rng(rng::load_state(world).ok_or("the world generator state does not decode")?);
+            .set_rng(rng::load_state(world).ok_or(RngStateError::World)?);
         Ok(())
     }
 

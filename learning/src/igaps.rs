@@ -61,7 +61,17 @@ pub enum IgapsError {
     #[error("field `igaps.sizes`: must be non-empty and increasing, got {0:?}")]
     BadSizes(Vec<u32>),
     #[error("the curve does not follow the IGAPS plan: {0}")]
-    Curve(String),
+    Curve(#[from] OffPlan),
+}
+
+/// A curve's row that the IGAPS plan does not have: its robot is not the stage's.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("episode {episode}: {modules} modules, the IGAPS plan has {planned} in stage {stage}")]
+pub struct OffPlan {
+    pub episode: u32,
+    pub modules: u32,
+    pub planned: u32,
+    pub stage: usize,
 }
 
 /// Why a stage ended.
@@ -343,7 +353,7 @@ impl StagePlan {
     /// Where a run that has done `rows` stands: the stages it finished and the stage it
     /// is in (`None` when every stage is over). Refuses rows whose `modules` column does
     /// not follow the plan (a curve of another run).
-    pub fn position(&self, rows: &[EpisodeResult]) -> Result<Position, String> {
+    pub fn position(&self, rows: &[EpisodeResult]) -> Result<Position, OffPlan> {
         let mut done = Vec::new();
         let mut start = 0usize;
         for k in 0..self.stages() {
@@ -357,12 +367,12 @@ impl StagePlan {
                 }
                 let r = &rows[start + len];
                 if r.modules != self.size(k) {
-                    return Err(format!(
-                        "episode {}: {} modules, the IGAPS plan has {} in stage {k}",
-                        r.episode,
-                        r.modules,
-                        self.size(k)
-                    ));
+                    return Err(OffPlan {
+                        episode: r.episode,
+                        modules: r.modules,
+                        planned: self.size(k),
+                        stage: k,
+                    });
                 }
                 len += 1;
             };
@@ -386,7 +396,7 @@ impl StagePlan {
     }
 
     /// Where a run resumes from a checkpoint taken after `rows` (see [`ResumePoint`]).
-    pub fn resume_point(&self, rows: &[EpisodeResult]) -> Result<ResumePoint, String> {
+    pub fn resume_point(&self, rows: &[EpisodeResult]) -> Result<ResumePoint, OffPlan> {
         let pos = self.position(rows)?;
         Ok(match pos.current {
             Some((stage, start)) => ResumePoint {
@@ -549,7 +559,7 @@ pub fn run_igaps_from(
     // The engine of the stage under way at the checkpoint, and the episode it began at.
     let mut resumed: Option<(Engine, usize)> = None;
     if let Some(r) = resume {
-        let at = plan.resume_point(&r.rows).map_err(IgapsError::Curve)?;
+        let at = plan.resume_point(&r.rows)?;
         rows = r.rows;
         stages = at.done;
         first_stage = at.stage;

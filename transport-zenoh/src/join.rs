@@ -106,23 +106,50 @@ pub fn encode_request(r: &JoinRequest) -> Vec<u8> {
     out
 }
 
-/// A request, or the sentence that refuses it.
-pub fn decode_request(b: &[u8]) -> Result<JoinRequest, String> {
-    let (v, body) = split(b).ok_or("not a join request")?;
+/// Why the join service refuses a join; the agent gets it in words.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum Refusal {
+    #[error("an empty join request")]
+    Empty,
+    #[error("not a join request")]
+    NotARequest,
+    #[error("the agent speaks protocol version {theirs}, this coordinator {PROTOCOL_VERSION}: run agents of the coordinator's build")]
+    Version { theirs: u16 },
+    #[error("the join request does not decode: {0}")]
+    Garbled(String),
+    #[error("the join request has trailing bytes")]
+    Trailing,
+    #[error("{who} asked for run {asked}, this is run {run}")]
+    OtherRun {
+        who: String,
+        asked: String,
+        run: String,
+    },
+    #[error("{who}: wrong token")]
+    WrongToken { who: String },
+    /// The coordinator's own reason ([`Admit`]).
+    #[error("{who}: {why}")]
+    NotAdmitted { who: String, why: String },
+    /// A refusal in words, as [`Admit`] gives it (and as a test sends one).
+    #[error("{0}")]
+    Said(String),
+}
+
+/// A request, or why it is refused.
+pub fn decode_request(b: &[u8]) -> Result<JoinRequest, Refusal> {
+    let (v, body) = split(b).ok_or(Refusal::NotARequest)?;
     if v != PROTOCOL_VERSION {
-        return Err(format!(
-            "the agent speaks protocol version {v}, this coordinator {PROTOCOL_VERSION}: run agents of the coordinator's build"
-        ));
+        return Err(Refusal::Version { theirs: v });
     }
     let (r, used) = bincode::serde::decode_from_slice(body, bincode_cfg())
-        .map_err(|e| format!("the join request does not decode: {e}"))?;
+        .map_err(|e| Refusal::Garbled(e.to_string()))?;
     if used != body.len() {
-        return Err("the join request has trailing bytes".into());
+        return Err(Refusal::Trailing);
     }
     Ok(r)
 }
 
-pub fn encode_answer(a: &Result<JoinOffer, String>) -> Vec<u8> {
+pub fn encode_answer(a: &Result<JoinOffer, Refusal>) -> Vec<u8> {
     let mut out = Vec::new();
     header(&mut out);
     match a {
@@ -132,7 +159,7 @@ pub fn encode_answer(a: &Result<JoinOffer, String>) -> Vec<u8> {
         }
         Err(why) => {
             out.push(1);
-            out.extend_from_slice(why.as_bytes());
+            out.extend_from_slice(why.to_string().as_bytes());
         }
     }
     out
@@ -197,7 +224,7 @@ impl JoinService {
             .declare_queryable(keys::JOIN_ANY)
             .callback(move |query| {
                 let answer = match query.payload().map(|p| p.to_bytes()) {
-                    None => Err("an empty join request".to_string()),
+                    None => Err(Refusal::Empty),
                     Some(b) => decode_request(&b).and_then(|r| check(&r, &run, &token, &*admit)),
                 };
                 if let Err(why) = &answer {
@@ -220,15 +247,19 @@ impl JoinService {
     }
 }
 
-fn check(r: &JoinRequest, run: &str, token: &str, admit: &Admit) -> Result<JoinOffer, String> {
+fn check(r: &JoinRequest, run: &str, token: &str, admit: &Admit) -> Result<JoinOffer, Refusal> {
     let who = format!("module {} from host {}", r.module, r.host);
     if let Some(asked) = r.run_id.as_deref().filter(|a| *a != run) {
-        return Err(format!("{who} asked for run {asked}, this is run {run}"));
+        return Err(Refusal::OtherRun {
+            who,
+            asked: asked.to_string(),
+            run: run.to_string(),
+        });
     }
     if !same_token(&r.token, token) {
-        return Err(format!("{who}: wrong token"));
+        return Err(Refusal::WrongToken { who });
     }
-    admit(r).map_err(|why| format!("{who}: {why}"))
+    admit(r).map_err(|why| Refusal::NotAdmitted { who, why })
 }
 
 /// Asks the coordinator at `endpoint` to join (the run `req.run_id`, or whichever
@@ -319,13 +350,13 @@ mod tests {
         let mut other = encode_request(&r);
         other[8] = other[8].wrapping_add(1);
         let why = decode_request(&other).expect_err("another version");
-        assert!(why.contains("protocol version"), "{why}");
+        assert!(why.to_string().contains("protocol version"), "{why}");
         assert!(decode_request(b"GET / HTTP/1.1").is_err());
         assert_eq!(
             decode_answer(&encode_answer(&Ok(offer()))).ok(),
             Some(offer())
         );
-        let refused = encode_answer(&Err("wrong token".into()));
+        let refused = encode_answer(&Err(Refusal::Said("wrong token".into())));
         assert!(
             matches!(decode_answer(&refused), Err(JoinError::Refused(w)) if w == "wrong token")
         );

@@ -98,8 +98,8 @@ pub fn draw_frame<DB: DrawingBackend>(
     cs: i32,
     top: i32,
     label: &str,
-) -> Result<(), String> {
-    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+) -> Result<(), DrawError> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| DrawError::Draw(x.to_string());
     let cols = hi.x - lo.x + 1;
     let rows = hi.y - lo.y + 1;
     let px = |p: Pos| ((p.x - lo.x) * cs + 4, top + (hi.y - p.y) * cs);
@@ -219,7 +219,7 @@ pub fn render_frame(
     let de = |m: String| DrawError::Draw(m);
     let root = BitMapBackend::with_buffer(buf, (size.w, size.h)).into_drawing_area();
     root.fill(&WHITE).map_err(|x| de(x.to_string()))?;
-    draw_frame(&root, tr, t, view, size.cs, size.top, label).map_err(de)?;
+    draw_frame(&root, tr, t, view, size.cs, size.top, label)?;
     root.present().map_err(|x| de(x.to_string()))?;
     Ok(())
 }

@@ -24,7 +24,7 @@
 
 use anyhow::{bail, Context, Result};
 use shared::config::Execution;
-use shared::cpus::CpuSet;
+use shared::cpus::{CpuListError, CpuSet};
 use std::fmt;
 use std::str::FromStr;
 use std::time::Duration;
@@ -40,15 +40,18 @@ pub enum Placement {
     List(CpuSet),
 }
 
+/// A placement that does not read.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[error("expected one-core, spread or a list of cores (e.g. 0,2-3): {0}")]
+pub struct PlacementError(#[from] CpuListError);
+
 impl FromStr for Placement {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Placement, String> {
+    type Err = PlacementError;
+    fn from_str(s: &str) -> Result<Placement, PlacementError> {
         match s {
             "one-core" => Ok(Placement::OneCore),
             "spread" => Ok(Placement::Spread),
-            list => CpuSet::parse(list).map(Placement::List).map_err(|e| {
-                format!("expected one-core, spread or a list of cores (e.g. 0,2-3): {e}")
-            }),
+            list => Ok(Placement::List(CpuSet::parse(list)?)),
         }
     }
 }
@@ -238,7 +241,7 @@ mod tests {
         }
         for bad in ["", "one", "1-0", "x,1"] {
             let e = bad.parse::<Placement>().expect_err(bad);
-            assert!(e.contains("one-core, spread"), "{bad}: {e}");
+            assert!(e.to_string().contains("one-core, spread"), "{bad}: {e}");
         }
     }
 
