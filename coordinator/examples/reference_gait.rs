@@ -26,8 +26,8 @@
 //! entries the local rules never allow written as `NOP`, for `measure --table`.
 
 use anyhow::{bail, Context, Result};
+use learning::table::{self, Fixed};
 use shared::{Action, ActionSet, ObservationModel};
-use std::fmt::Write as _;
 use std::path::PathBuf;
 use world::episode::{EpisodeCore, Rules};
 use world::Lattice;
@@ -63,16 +63,22 @@ fn play(choice: &[u8], n: u32, seed: u64, episodes: u32, seen: &mut [bool]) -> V
         .collect()
 }
 
-/// A table written by `search`: 256 action indices, comma separated.
+/// A table written by `search`: 256 action indices, comma separated (one CSV record).
 fn read_table(path: &std::path::Path) -> Result<Vec<u8>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("read {}", path.display()))?;
-    let t: Vec<u8> = text
-        .trim()
-        .split(',')
+    let mut r = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .trim(csv::Trim::All)
+        .from_path(path)
+        .with_context(|| format!("read {}", path.display()))?;
+    let rec = match r.records().next() {
+        Some(rec) => rec.with_context(|| format!("read {}", path.display()))?,
+        None => csv::StringRecord::new(),
+    };
+    let t: Vec<u8> = rec
+        .iter()
         .enumerate()
         .map(|(i, f)| {
-            f.trim()
-                .parse::<u8>()
+            f.parse::<u8>()
                 .ok()
                 .filter(|&a| usize::from(a) < Action::COUNT)
                 .with_context(|| {
@@ -199,11 +205,33 @@ fn write(path: &std::path::Path, text: &str) -> Result<()> {
     std::fs::rename(&tmp, path).with_context(|| format!("rename to {}", path.display()))
 }
 
+/// A row of `episodes.csv`: one episode of a policy.
+#[derive(Default, serde::Serialize)]
+struct EpisodeRow<'a> {
+    policy: &'a str,
+    modules: u32,
+    seed: u64,
+    episode: usize,
+    reward: Fixed<4>,
+}
+
+/// A row of `summary.csv`: a policy at a size, over every seed.
+#[derive(Default, serde::Serialize)]
+struct SummaryRow {
+    policy: String,
+    modules: u32,
+    seeds: u64,
+    episodes_per_seed: u32,
+    mean: Fixed<4>,
+    ci95_lo: Fixed<4>,
+    ci95_hi: Fixed<4>,
+    min_seed_mean: Fixed<4>,
+    max_seed_mean: Fixed<4>,
+}
+
 fn measure(o: &Opts) -> Result<()> {
-    let mut eps = String::from("policy,modules,seed,episode,reward\n");
-    let mut sum = String::from(
-        "policy,modules,seeds,episodes_per_seed,mean,ci95_lo,ci95_hi,min_seed_mean,max_seed_mean\n",
-    );
+    let mut eps = table::writer::<EpisodeRow>()?;
+    let mut sum = Vec::new();
     let mut by: Vec<(String, u32, f64)> = Vec::new();
     for &n in &o.sizes {
         for (name, choice) in policies(&o.tables)? {
@@ -211,24 +239,35 @@ fn measure(o: &Opts) -> Result<()> {
             for s in 1..=o.seeds {
                 let r = play(&choice, n, s, o.episodes, &mut [false; 256]);
                 for (e, x) in r.iter().enumerate() {
-                    let _ = writeln!(eps, "{name},{n},{s},{e},{x:.4}");
+                    eps.serialize(EpisodeRow {
+                        policy: &name,
+                        modules: n,
+                        seed: s,
+                        episode: e,
+                        reward: Fixed(*x),
+                    })?;
                 }
                 seed_means.push(mean(&r));
             }
             let (m, h) = mean_ci(&seed_means);
             let lo = seed_means.iter().copied().fold(f64::INFINITY, f64::min);
             let hi = seed_means.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let _ = writeln!(
-                sum,
-                "{name},{n},{},{},{m:.4},{:.4},{:.4},{lo:.4},{hi:.4}",
-                o.seeds,
-                o.episodes,
-                m - h,
-                m + h
-            );
+            sum.push(SummaryRow {
+                policy: name.to_string(),
+                modules: n,
+                seeds: o.seeds,
+                episodes_per_seed: o.episodes,
+                mean: Fixed(m),
+                ci95_lo: Fixed(m - h),
+                ci95_hi: Fixed(m + h),
+                min_seed_mean: Fixed(lo),
+                max_seed_mean: Fixed(hi),
+            });
             by.push((name.to_string(), n, m));
         }
     }
+    let sum = String::from_utf8(table::to_bytes(sum)?)?;
+    let eps = String::from_utf8(table::finish(eps)?)?;
     print!("{sum}");
     if let Some(dir) = &o.out {
         std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;

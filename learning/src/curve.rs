@@ -7,7 +7,7 @@
 //! world-server is restarted rolls it back the same way ([`CurveLog::rewind`]).
 
 use crate::engine::EpisodeResult;
-use crate::output::{push_curve_line, CURVE_HEADER};
+use crate::output::{write_curve_line, CURVE_HEADER};
 use serde::{Deserialize, Serialize};
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Seek, SeekFrom, Write};
@@ -75,7 +75,8 @@ pub enum CurveError {
 pub struct CurveLog {
     path: PathBuf,
     out: BufWriter<File>,
-    line: String,
+    /// The row being appended (its CSV text).
+    line: Vec<u8>,
     hasher: crc32fast::Hasher,
     bytes: u64,
     rows: u32,
@@ -92,7 +93,7 @@ impl CurveLog {
             crc: 0,
         };
         let mut log = CurveLog::on(path, file, nothing);
-        log.write_raw(&format!("{CURVE_HEADER}\n"))?;
+        log.write_raw(format!("{CURVE_HEADER}\n").as_bytes())?;
         Ok(log)
     }
 
@@ -144,7 +145,7 @@ impl CurveLog {
         CurveLog {
             path: path.to_path_buf(),
             out: BufWriter::with_capacity(64 * 1024, file),
-            line: String::with_capacity(128),
+            line: Vec::with_capacity(128),
             hasher: crc32fast::Hasher::new_with_initial_len(at.crc, at.bytes),
             bytes: at.bytes,
             rows: at.rows,
@@ -152,11 +153,11 @@ impl CurveLog {
         }
     }
 
-    fn write_raw(&mut self, text: &str) -> Result<(), CurveError> {
-        self.hasher.update(text.as_bytes());
+    fn write_raw(&mut self, text: &[u8]) -> Result<(), CurveError> {
+        self.hasher.update(text);
         self.bytes += text.len() as u64;
         self.out
-            .write_all(text.as_bytes())
+            .write_all(text)
             .map_err(|source| io(&self.path, source))
     }
 
@@ -165,7 +166,14 @@ impl CurveLog {
     pub fn append(&mut self, r: &EpisodeResult, event: &str) -> Result<(), CurveError> {
         let mut line = std::mem::take(&mut self.line);
         line.clear();
-        push_curve_line(&mut line, r, event);
+        let mut w = csv::WriterBuilder::new()
+            .has_headers(false)
+            .buffer_capacity(256)
+            .from_writer(&mut line);
+        write_curve_line(&mut w, r, event);
+        // Into memory: nothing fails.
+        let _ = w.flush();
+        drop(w);
         let written = self.write_raw(&line);
         self.line = line;
         written?;

@@ -4,33 +4,24 @@
 //! synchronous mode reproduces the engine's results bit for bit.
 
 use agent::{AnyPolicy, Learner, SparseCounts};
+use serde::Serialize;
 use shared::config::{Execution, Learning, RunConfig};
 use shared::rng::{self, Pcg64Mcg, Stream};
 use world::episode::{EpisodeCore, Rules};
 use world::Lattice;
 
-/// What one episode did.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// What one episode did: the engine's row of a trace's `curve.csv` (only values the seed
+/// determines; the run's `curve.csv` adds its `event`, [`crate::output::CurveLine`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct EpisodeResult {
     pub episode: u32,
     pub modules: u32,
+    #[serde(serialize_with = "crate::table::shortest")]
     pub reward: f64,
     /// Actions that moved a module.
     pub moves: u64,
     /// Move actions that failed (NOP is neither).
     pub failed: u64,
-}
-
-impl EpisodeResult {
-    pub const CSV_HEADER: &'static str = "episode,modules,reward,moves,failed";
-
-    /// One `curve.csv` row: only values the seed determines.
-    pub fn csv_row(&self) -> String {
-        format!(
-            "{},{},{},{},{}",
-            self.episode, self.modules, self.reward, self.moves, self.failed
-        )
-    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -57,7 +48,8 @@ pub use agent::init::initial_policy;
 /// One module's turn of a synchronous episode as the engine played it (see
 /// [`Engine::run_episode_traced`]): what it observed just before its turn, the action its
 /// learner chose (an index into the run's action set) and whether it moved.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// A row of a trace's `trace.csv`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct TurnRecord {
     pub episode: u32,
     /// The round (0-based).
@@ -65,6 +57,7 @@ pub struct TurnRecord {
     pub module: u32,
     pub observation: u32,
     pub action: usize,
+    #[serde(serialize_with = "crate::table::digit")]
     pub moved: bool,
 }
 

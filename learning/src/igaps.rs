@@ -42,6 +42,7 @@ use crate::checkpoint::Checkpoint;
 use crate::engine::{Engine, EngineError, EpisodeResult};
 use crate::output::mean_reward;
 use agent::{AnyPolicy, Learner};
+use serde::{Deserialize, Serialize};
 use shared::config::{IgapsSchedule, Learning, RunConfig, StagePlacement};
 use shared::rng::{self, RngCore, Stream};
 use std::collections::VecDeque;
@@ -122,21 +123,45 @@ impl StageRecord {
     }
 }
 
+/// A row of `stages.csv`: a [`StageRecord`] (its `final_mean` as `{}` prints it).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct StageLine {
+    pub stage: usize,
+    pub modules: u32,
+    pub first_episode: u32,
+    pub episodes: u32,
+    pub end: String,
+    #[serde(serialize_with = "crate::table::shortest")]
+    pub final_mean: f64,
+}
+
+impl From<&StageRecord> for StageLine {
+    fn from(r: &StageRecord) -> StageLine {
+        StageLine {
+            stage: r.stage,
+            modules: r.modules,
+            first_episode: r.first_episode,
+            episodes: r.episodes,
+            end: r.end.name().to_string(),
+            final_mean: r.final_mean,
+        }
+    }
+}
+
 /// `stages.csv`'s text.
 pub fn stages_csv(stages: &[StageRecord]) -> String {
-    let mut s = String::from("stage,modules,first_episode,episodes,end,final_mean\n");
-    for r in stages {
-        s.push_str(&format!(
-            "{},{},{},{},{},{}\n",
-            r.stage,
-            r.modules,
-            r.first_episode,
-            r.episodes,
-            r.end.name(),
-            r.final_mean
-        ));
-    }
-    s
+    // Into memory, of numbers and our own words: nothing fails.
+    crate::table::to_string(stages.iter().map(StageLine::from)).unwrap_or_default()
+}
+
+/// The stages of the `stages.csv` at `path`.
+pub fn read_stages(path: &std::path::Path) -> anyhow::Result<Vec<StageLine>> {
+    use anyhow::Context as _;
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(crate::table::from_bytes(
+        &bytes,
+        &path.display().to_string(),
+    )?)
 }
 
 /// The schedule in force for `cfg`: its own, or the defaults for its robot.

@@ -2,9 +2,10 @@
 //! in one process, `engine`), agreement between the modules' learners (`agreement`), IGAPS
 //! stages (`igaps`), the one run loop the engine and the swarm both drive (`run_loop`,
 //! `train`), checkpoints and their writer thread, the learning curve (`curve`), what a run
-//! writes into its directory (`output`) and the lock on it (`run_lock`), the engine's
-//! reference traces (`trace`), and the command-line options of a run (`args`), shared by
-//! `coordinator train`, `coordinator swarm` and the experiments.
+//! writes into its directory (`output`) and the lock on it (`run_lock`), its CSV files
+//! with `csv` and serde (`table`), the engine's reference traces (`trace`), and the
+//! command-line options of a run (`args`), shared by `coordinator train`, `coordinator
+//! swarm` and the experiments.
 //!
 //! Above it: the crate `experiments` (plans, statistics, reports, plots) and the
 //! `coordinator` binary with the swarm's driver.
@@ -20,5 +21,6 @@ pub mod output;
 pub mod reward;
 pub mod run_lock;
 pub mod run_loop;
+pub mod table;
 pub mod trace;
 pub mod train;

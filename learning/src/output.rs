@@ -2,8 +2,11 @@
 //! `policy.bin` (and `policies/` for independent learners).
 
 use crate::engine::EpisodeResult;
+use crate::table::{self, Shortest};
 use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
 use shared::policy_file::write_atomic;
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 /// The file in a swarm's run directory that names its iceoryx2 namespace (`coordinator
@@ -40,8 +43,47 @@ impl RunDir {
 }
 
 /// `curve.csv`'s header: the engine's columns, then `event` (what went wrong in the
-/// episode, e.g. `agent-3-died:inert`; empty when nothing did).
+/// episode, e.g. `agent-3-died:inert`; empty when nothing did): the fields of
+/// [`CurveLine`].
 pub const CURVE_HEADER: &str = "episode,modules,reward,moves,failed,event";
+
+/// One row of `curve.csv` as it is written (the reward as `{}` prints it).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct CurveLine<'a> {
+    pub episode: u32,
+    pub modules: u32,
+    pub reward: Shortest,
+    pub moves: u64,
+    pub failed: u64,
+    pub event: &'a str,
+}
+
+/// One row of `curve.csv` as it is read (`event` empty where absent: curves written
+/// before the column existed read too).
+#[derive(Clone, Debug, Deserialize)]
+struct CurveRecord {
+    episode: u32,
+    modules: u32,
+    reward: f64,
+    moves: u64,
+    failed: u64,
+    #[serde(default)]
+    event: String,
+}
+
+impl EpisodeResult {
+    /// Episode `self`'s row of `curve.csv`, with `event`.
+    pub fn curve_line<'a>(&self, event: &'a str) -> CurveLine<'a> {
+        CurveLine {
+            episode: self.episode,
+            modules: self.modules,
+            reward: Shortest(self.reward),
+            moves: self.moves,
+            failed: self.failed,
+            event,
+        }
+    }
+}
 
 /// `curve.csv`'s text: a header, then one row per episode (no events).
 pub fn curve_csv(rows: &[EpisodeResult]) -> String {
@@ -51,26 +93,29 @@ pub fn curve_csv(rows: &[EpisodeResult]) -> String {
 /// `curve.csv`'s text with the `event` column of each row (`events[i]` for row `i`;
 /// missing ones are empty).
 pub fn curve_csv_events(rows: &[EpisodeResult], events: &[String]) -> String {
-    let mut s = String::with_capacity(rows.len() * 24 + 64);
-    s.push_str(CURVE_HEADER);
-    s.push('\n');
+    let mut w = table::headless();
+    let _ = w.write_record(CURVE_HEADER.split(','));
     for (i, r) in rows.iter().enumerate() {
-        push_curve_line(&mut s, r, events.get(i).map_or("", String::as_str));
+        write_curve_line(&mut w, r, events.get(i).map_or("", String::as_str));
     }
-    s
+    // Into memory, of numbers and plain strings: nothing fails.
+    String::from_utf8(table::finish(w).unwrap_or_default()).unwrap_or_default()
 }
 
-/// Appends row `r` of `curve.csv` with its `event` (and the line's end) to `s`.
-pub fn push_curve_line(s: &mut String, r: &EpisodeResult, event: &str) {
-    s.push_str(&r.csv_row());
-    s.push(',');
-    // Events are our own words; keep the CSV plain whatever they say.
-    s.extend(
+/// Writes row `r` of `curve.csv` with its `event` into `w` (the line's end included).
+pub fn write_curve_line<W: std::io::Write>(w: &mut csv::Writer<W>, r: &EpisodeResult, event: &str) {
+    // Events are our own words; keep the CSV plain (never quoted) whatever they say.
+    let plain: Cow<'_, str> = if event.contains([',', '"', '\n', '\r']) {
         event
             .chars()
-            .filter(|c| !matches!(c, ',' | '"' | '\n' | '\r')),
-    );
-    s.push('\n');
+            .filter(|c| !matches!(c, ',' | '"' | '\n' | '\r'))
+            .collect::<String>()
+            .into()
+    } else {
+        event.into()
+    };
+    // Into memory, of numbers and a plain string: nothing to fail.
+    let _ = w.serialize(r.curve_line(&plain));
 }
 
 /// Parses a `curve.csv` back (for experiments, plots and resumed runs).
@@ -87,36 +132,62 @@ pub fn read_curve_events(path: &Path) -> Result<(Vec<EpisodeResult>, Vec<String>
 
 /// Parses the text of a `curve.csv` (`name` names it in errors) with its `event` column.
 pub fn parse_curve(bytes: &[u8], name: &str) -> Result<(Vec<EpisodeResult>, Vec<String>)> {
-    let mut rdr = csv::ReaderBuilder::new().flexible(true).from_reader(bytes);
-    let mut out = Vec::new();
-    let mut events = Vec::new();
-    for (i, rec) in rdr.records().enumerate() {
-        let rec = rec.with_context(|| format!("{name}: line {}", i + 2))?;
-        let field = |k: usize, what: &str| -> Result<&str> {
-            rec.get(k)
-                .with_context(|| format!("{name}: line {}: missing column {what}", i + 2))
-        };
-        let parse_err = |what: &str| format!("{name}: line {}: bad {what}", i + 2);
-        out.push(EpisodeResult {
-            episode: field(0, "episode")?
-                .parse()
-                .with_context(|| parse_err("episode"))?,
-            modules: field(1, "modules")?
-                .parse()
-                .with_context(|| parse_err("modules"))?,
-            reward: field(2, "reward")?
-                .parse()
-                .with_context(|| parse_err("reward"))?,
-            moves: field(3, "moves")?
-                .parse()
-                .with_context(|| parse_err("moves"))?,
-            failed: field(4, "failed")?
-                .parse()
-                .with_context(|| parse_err("failed"))?,
-        });
-        events.push(rec.get(5).unwrap_or("").to_string());
-    }
-    Ok((out, events))
+    let records: Vec<CurveRecord> = table::from_bytes(bytes, name)?;
+    Ok(records
+        .into_iter()
+        .map(|r| {
+            (
+                EpisodeResult {
+                    episode: r.episode,
+                    modules: r.modules,
+                    reward: r.reward,
+                    moves: r.moves,
+                    failed: r.failed,
+                },
+                r.event,
+            )
+        })
+        .unzip())
+}
+
+/// A row of `timings.csv` (the seconds printed to the digits of their row).
+#[derive(Clone, Debug, Default, Serialize)]
+struct TimingLine {
+    what: &'static str,
+    seconds: String,
+}
+
+/// A row of `timings.csv` as it is read.
+#[derive(Clone, Debug, Deserialize)]
+struct TimingRecord {
+    what: String,
+    seconds: f64,
+}
+
+/// `timings.csv`'s text: the run's `seconds` in all and per episode (of `episodes`).
+pub fn timings_csv(seconds: f64, episodes: usize) -> String {
+    let rows = [
+        TimingLine {
+            what: "total",
+            seconds: format!("{seconds:.6}"),
+        },
+        TimingLine {
+            what: "per_episode",
+            seconds: format!("{:.9}", seconds / episodes.max(1) as f64),
+        },
+    ];
+    // Into memory, of numbers and our own words: nothing fails.
+    table::to_string(rows).unwrap_or_default()
+}
+
+/// The total seconds of the `timings.csv` at `path`, if it reads.
+pub fn read_total_seconds(path: &Path) -> Option<f64> {
+    let bytes = std::fs::read(path).ok()?;
+    table::from_bytes::<TimingRecord>(&bytes, &path.display().to_string())
+        .ok()?
+        .into_iter()
+        .find(|r| r.what == "total")
+        .map(|r| r.seconds)
 }
 
 /// Mean of the rewards of `rows`.
@@ -125,4 +196,61 @@ pub fn mean_reward(rows: &[EpisodeResult]) -> f64 {
         return 0.0;
     }
     rows.iter().map(|r| r.reward).sum::<f64>() / rows.len() as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_curve_header_is_the_rows_fields() {
+        let h = table::header::<CurveLine>().expect("header");
+        assert_eq!(h.iter().collect::<Vec<_>>().join(","), CURVE_HEADER);
+    }
+
+    #[test]
+    fn rows_print_as_before_and_read_back() {
+        let rows = [
+            EpisodeResult {
+                episode: 0,
+                modules: 6,
+                reward: 1.0,
+                moves: 10,
+                failed: 2,
+            },
+            EpisodeResult {
+                episode: 1,
+                modules: 6,
+                reward: 0.1 + 0.2,
+                moves: 0,
+                failed: 0,
+            },
+        ];
+        let events = ["".to_string(), "agent-3-died:\"inert\",\nx".to_string()];
+        let text = curve_csv_events(&rows, &events);
+        assert_eq!(
+            text,
+            format!(
+                "{CURVE_HEADER}\n0,6,1,10,2,\n1,6,{},0,0,agent-3-died:inertx\n",
+                0.1 + 0.2
+            )
+        );
+        let (back, ev) = parse_curve(text.as_bytes(), "c").expect("reads");
+        assert_eq!(back, rows);
+        assert_eq!(ev, ["", "agent-3-died:inertx"]);
+        // Curves from before the `event` column read too.
+        let (old, ev) =
+            parse_curve(b"episode,modules,reward,moves,failed\n0,6,1,10,2\n", "c").expect("reads");
+        assert_eq!(old, rows[..1]);
+        assert_eq!(ev, [""]);
+        let e = parse_curve(
+            b"episode,modules,reward,moves,failed\n0,6,x,10,2\n",
+            "c.csv",
+        )
+        .expect_err("bad reward");
+        assert!(
+            format!("{e:#}").starts_with("c.csv: line 2: column 3"),
+            "{e:#}"
+        );
+    }
 }

@@ -443,11 +443,7 @@ pub fn run_loop<E: Episodes>(
     curve.flush()?;
     dir.write(
         "timings.csv",
-        format!(
-            "what,seconds\ntotal,{seconds:.6}\nper_episode,{:.9}\n",
-            seconds / p.rows.len().max(1) as f64
-        )
-        .as_bytes(),
+        crate::output::timings_csv(seconds, p.rows.len()).as_bytes(),
     )?;
     if plan.is_some() {
         dir.write("stages.csv", crate::igaps::stages_csv(&p.stages).as_bytes())?;

@@ -11,11 +11,8 @@
 //! `SRMR_BLESS_TRACES=1 cargo test --release -p learning trace::`.
 
 use crate::engine::{Engine, EngineError, EpisodeResult, TurnRecord};
+use crate::table;
 use shared::config::{Execution, RunConfig};
-use std::fmt::Write as _;
-
-/// The header of `trace.csv`.
-pub const TRACE_HEADER: &str = "episode,round,module,observation,action,moved";
 
 /// A run's trace, as the text of its two files.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -34,21 +31,8 @@ pub enum TraceError {
     Async,
     #[error("field `algorithm`: IGAPS changes the robot between stages; trace one stage")]
     Igaps,
-}
-
-impl TurnRecord {
-    /// One `trace.csv` row.
-    pub fn csv_row(&self) -> String {
-        format!(
-            "{},{},{},{},{},{}",
-            self.episode,
-            self.round,
-            self.module,
-            self.observation,
-            self.action,
-            u8::from(self.moved)
-        )
-    }
+    #[error("writing the trace: {0}")]
+    Csv(#[from] csv::Error),
 }
 
 /// Runs `cfg` (every episode, learning as `coordinator train` does) and records it.
@@ -60,15 +44,22 @@ pub fn trace(cfg: &RunConfig) -> Result<Trace, TraceError> {
         return Err(TraceError::Igaps);
     }
     let mut engine = Engine::new(cfg)?;
-    let mut turns = format!("{TRACE_HEADER}\n");
-    let mut curve = format!("{}\n", EpisodeResult::CSV_HEADER);
+    // Into memory, of numbers: nothing fails.
+    let mut turns = table::writer::<TurnRecord>()?;
+    let mut curve = table::writer::<EpisodeResult>()?;
     for _ in 0..cfg.episodes {
         let r = engine.run_episode_traced(|t| {
-            let _ = writeln!(turns, "{}", t.csv_row());
+            let _ = turns.serialize(t);
         });
-        let _ = writeln!(curve, "{}", r.csv_row());
+        let _ = curve.serialize(r);
     }
-    Ok(Trace { turns, curve })
+    let text = |w| -> Result<String, TraceError> {
+        Ok(String::from_utf8(table::finish(w)?).unwrap_or_default())
+    };
+    Ok(Trace {
+        turns: text(turns)?,
+        curve: text(curve)?,
+    })
 }
 
 #[cfg(test)]

@@ -42,11 +42,7 @@ pub fn write_outputs(
     dir.write("run.toml", cfg.to_toml().as_bytes())?;
     dir.write(
         "timings.csv",
-        format!(
-            "what,seconds\ntotal,{seconds:.6}\nper_episode,{:.9}\n",
-            seconds / rows.len().max(1) as f64
-        )
-        .as_bytes(),
+        crate::output::timings_csv(seconds, rows.len()).as_bytes(),
     )?;
     write_policies(dir, cfg, engine, rows)
 }

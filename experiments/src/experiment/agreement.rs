@@ -9,6 +9,8 @@ use super::plan::{base, baselines_for, condition, modules_spec, Condition, Plan}
 use anyhow::{Context, Result};
 use learning::engine::Engine;
 use learning::output::RunDir;
+use learning::table::{self, Fixed};
+use serde::Serialize;
 use shared::config::{AgreementShare, AgreementSpec, Algorithm, Learning, RunConfig};
 use shared::ObservationModel;
 use std::fmt::Write as _;
@@ -82,12 +84,22 @@ pub fn messages_txt(engine: &Engine, episodes: u32) -> String {
     )
 }
 
+/// A row of `agreement-messages.csv`.
+#[derive(Default, Serialize)]
+struct MessagesRow<'a> {
+    condition: &'a str,
+    label: &'a str,
+    modules: u32,
+    runs: usize,
+    messages_per_module_per_episode: Fixed<3>,
+}
+
 /// `agreement-messages.csv`: per condition, the mean over its runs of the agreement
 /// messages per module and episode (0 for pooled and independent learning, whose
 /// modules send none to each other; pooled learning's centre gets one message and sends
 /// two per module and episode). Returns the table as text for `experiment.txt`.
 pub fn report_messages(plan: &Plan, out: &Path) -> Result<String> {
-    let mut csv = String::from("condition,label,modules,runs,messages_per_module_per_episode\n");
+    let mut rows = Vec::new();
     let mut text = String::from("\nagreement messages per module per episode (mean over runs):\n");
     for c in &plan.conditions {
         let mut v = Vec::new();
@@ -111,21 +123,21 @@ pub fn report_messages(plan: &Plan, out: &Path) -> Result<String> {
         } else {
             v.iter().sum::<f64>() / v.len() as f64
         };
-        let _ = writeln!(
-            csv,
-            "{},{},{},{},{mean:.3}",
-            c.key,
-            c.label,
-            c.modules,
-            v.len()
-        );
+        rows.push(MessagesRow {
+            condition: &c.key,
+            label: &c.label,
+            modules: c.modules,
+            runs: v.len(),
+            messages_per_module_per_episode: Fixed(mean),
+        });
         let _ = writeln!(
             text,
             "  {:>3} modules  {:<28} {mean:8.2}",
             c.modules, c.label
         );
     }
-    RunDir::create(out)?.write("agreement-messages.csv", csv.as_bytes())?;
+    let csv = table::to_bytes(rows).context("writing agreement-messages.csv")?;
+    RunDir::create(out)?.write("agreement-messages.csv", &csv)?;
     Ok(text)
 }
 

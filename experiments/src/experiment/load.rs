@@ -26,22 +26,16 @@ pub fn load_plan(plan: &Plan, out: &std::path::Path) -> Result<Vec<Vec<RunOutcom
                     if c.baseline { cfg.episodes } else { plan.episodes }
                 );
             }
-            let seconds = std::fs::read_to_string(dir.join("timings.csv"))
-                .ok()
-                .and_then(|t| {
-                    t.lines()
-                        .find_map(|l| l.strip_prefix("total,"))
-                        .and_then(|v| v.trim().parse().ok())
-                })
-                .unwrap_or(0.0);
-            let target_from = match std::fs::read_to_string(dir.join("stages.csv")) {
-                Ok(t) => t
-                    .lines()
+            let seconds =
+                learning::output::read_total_seconds(&dir.join("timings.csv")).unwrap_or(0.0);
+            let stages = dir.join("stages.csv");
+            let target_from = if stages.exists() {
+                learning::igaps::read_stages(&stages)?
                     .last()
-                    .and_then(|l| l.split(',').nth(2))
-                    .and_then(|v| v.parse().ok())
-                    .with_context(|| format!("{}: stages.csv", dir.display()))?,
-                Err(_) => 0,
+                    .map(|s| s.first_episode as usize)
+                    .with_context(|| format!("{}: no stages", stages.display()))?
+            } else {
+                0
             };
             let verdict_in = |file: &str| -> Result<_> {
                 let path = dir.join(file);

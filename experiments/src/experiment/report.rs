@@ -9,32 +9,132 @@ use super::resample::{fisher_exact, holm};
 use super::stats;
 use super::survival::{kaplan_meier, log_rank};
 use crate::plot::{errorbar_plot, errorbar_plot_named, reward_plot, Band, ErrorSeries, HLine};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use learning::output::RunDir;
+use learning::table::{self, Exp, Fixed, Shortest};
 use plotters::prelude::SeriesLabelPosition;
+use serde::Serialize;
 use std::fmt::Write as _;
 
-/// A CSV writer into memory with `header` written.
-fn csv_writer(header: &[&str]) -> Result<csv::Writer<Vec<u8>>> {
-    let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record(header)?;
-    Ok(w)
-}
-
-/// Writes a finished CSV into `dir` atomically.
-fn write_csv(dir: &RunDir, name: &str, w: csv::Writer<Vec<u8>>) -> Result<()> {
-    let bytes = w
-        .into_inner()
-        .map_err(|e| anyhow::anyhow!("{name}: {}", e.error()))?;
+/// Writes the CSV of `rows` (its header the fields of `R`) into `dir` atomically.
+fn write_csv<R: Serialize + Default>(
+    dir: &RunDir,
+    name: &str,
+    rows: impl IntoIterator<Item = R>,
+) -> Result<()> {
+    let bytes = table::to_bytes(rows).with_context(|| format!("writing {name}"))?;
     dir.write(name, &bytes)
 }
 
-fn f4(v: f64) -> String {
-    format!("{v:.4}")
+/// A row of `runs.csv`: one run.
+#[derive(Default, Serialize)]
+struct RunRow<'a> {
+    condition: &'a str,
+    label: &'a str,
+    group: &'a str,
+    modules: u32,
+    run: usize,
+    seed: u64,
+    episodes: usize,
+    target_from: usize,
+    first_mean: Fixed<4>,
+    last_mean: Fixed<4>,
+    final_level: Fixed<4>,
+    auc: Fixed<4>,
+    reference_level: Fixed<4>,
+    band: Fixed<4>,
+    convergence_episodes: usize,
+    reach_episodes: usize,
+    converged: bool,
+    level: Fixed<4>,
+    level_episodes: Fixed<0>,
+    level_reached: bool,
+    class: Option<&'static str>,
+    stuck: Option<bool>,
+    eval_walk: Option<u32>,
+    eval_arm: Option<u32>,
+    eval_jam: Option<u32>,
+    eval_reward: Option<Fixed<4>>,
+    featureless_share: Option<Fixed<4>>,
+    carried_class: Option<&'static str>,
+    carried_reward: Option<Fixed<4>>,
+    seconds: Fixed<3>,
 }
 
-fn opt(v: Option<f64>, digits: usize) -> String {
-    v.map_or(String::new(), |v| format!("{v:.digits$}"))
+/// A row of `summary.csv`: one condition.
+#[derive(Default, Serialize)]
+struct SummaryRow<'a> {
+    condition: &'a str,
+    label: &'a str,
+    group: &'a str,
+    modules: u32,
+    runs: usize,
+    final_mean: Fixed<4>,
+    final_se: Fixed<4>,
+    final_ci_lo: Option<Fixed<4>>,
+    final_ci_hi: Option<Fixed<4>>,
+    auc_mean: Fixed<4>,
+    auc_se: Fixed<4>,
+    auc_ci_lo: Option<Fixed<4>>,
+    auc_ci_hi: Option<Fixed<4>>,
+    level: Fixed<4>,
+    level_reached: usize,
+    level_km_median: Option<Fixed<0>>,
+    final_below_level: usize,
+    stuck: usize,
+    arm: usize,
+    jam: usize,
+    carried_stuck: Option<usize>,
+    carried_still_stuck: Option<usize>,
+    eval_reward: Fixed<4>,
+    featureless_share: Fixed<4>,
+    convergence_mean: Fixed<1>,
+    convergence_se: Fixed<1>,
+    convergence_median: Fixed<1>,
+    reach_mean: Fixed<1>,
+    reach_se: Fixed<1>,
+    converged_runs: usize,
+    seconds_per_run: Fixed<3>,
+}
+
+/// A row of `baselines.csv`: one reference policy's condition.
+#[derive(Default, Serialize)]
+struct BaselineRow<'a> {
+    condition: &'a str,
+    label: &'a str,
+    group: &'a str,
+    modules: u32,
+    episodes: usize,
+    mean_reward: Fixed<4>,
+    se: Fixed<4>,
+}
+
+/// A row of `tests.csv`: one test with Holm's correction over its family.
+#[derive(Default, Serialize)]
+struct TestLine<'a> {
+    group: &'a str,
+    metric: &'a str,
+    test: &'a str,
+    a: &'a str,
+    b: &'a str,
+    n_a: usize,
+    n_b: usize,
+    value_a: Fixed<4>,
+    value_b: Fixed<4>,
+    /// Empty where the test has none (Fisher's).
+    statistic: Option<Fixed<4>>,
+    p: Exp<3>,
+    holm_p: Exp<3>,
+    family_size: usize,
+}
+
+/// A row of `curves.csv`: a point of a condition's mean smoothed curve.
+#[derive(Default, Serialize)]
+struct CurvePoint<'a> {
+    condition: &'a str,
+    episode: Shortest,
+    mean_smoothed_reward: Fixed<4>,
+    se: Fixed<4>,
 }
 
 /// The pairs of conditions (indices) that the tests compare: within each group, every
@@ -159,38 +259,7 @@ pub fn report(plan: &Plan, results: &[Vec<RunOutcome>], out: &std::path::Path) -
     let cond_res = &results[..nc.min(results.len())];
     let an = analyze(plan, results);
     // runs.csv
-    let mut w = csv_writer(&[
-        "condition",
-        "label",
-        "group",
-        "modules",
-        "run",
-        "seed",
-        "episodes",
-        "target_from",
-        "first_mean",
-        "last_mean",
-        "final_level",
-        "auc",
-        "reference_level",
-        "band",
-        "convergence_episodes",
-        "reach_episodes",
-        "converged",
-        "level",
-        "level_episodes",
-        "level_reached",
-        "class",
-        "stuck",
-        "eval_walk",
-        "eval_arm",
-        "eval_jam",
-        "eval_reward",
-        "featureless_share",
-        "carried_class",
-        "carried_reward",
-        "seconds",
-    ])?;
+    let mut runs_csv = Vec::new();
     for (ci, ((c, runs), conv)) in plan
         .conditions
         .iter()
@@ -202,136 +271,87 @@ pub fn report(plan: &Plan, results: &[Vec<RunOutcome>], out: &std::path::Path) -
             let w_ = plan.rule.window.min(o.rewards.len()).max(1);
             let (lt, reached) = an.level_times[ci][r];
             let v = o.verdict.as_ref();
-            w.write_record([
-                c.key.clone(),
-                c.label.clone(),
-                c.group.clone(),
-                c.modules.to_string(),
-                r.to_string(),
-                o.seed.to_string(),
-                o.rewards.len().to_string(),
-                o.target_from.to_string(),
-                f4(stats::mean(&o.rewards[..w_])),
-                f4(stats::mean(&o.rewards[o.rewards.len() - w_..])),
-                f4(k.final_level),
-                f4(an.auc[ci][r]),
-                f4(k.initial_level),
-                f4(k.band),
-                k.censored().to_string(),
-                k.reach_censored().to_string(),
-                k.episodes.is_some().to_string(),
-                f4(an.summaries[ci].level),
-                format!("{lt:.0}"),
-                reached.to_string(),
-                v.map_or(String::new(), |v| v.class.name().to_string()),
-                v.map_or(String::new(), |v| v.class.stuck().to_string()),
-                v.map_or(String::new(), |v| v.walk.to_string()),
-                v.map_or(String::new(), |v| v.arm.to_string()),
-                v.map_or(String::new(), |v| v.jam.to_string()),
-                v.map_or(String::new(), |v| f4(v.reward)),
-                v.map_or(String::new(), |v| f4(v.featureless)),
-                o.carried
-                    .as_ref()
-                    .map_or(String::new(), |v| v.class.name().to_string()),
-                o.carried.as_ref().map_or(String::new(), |v| f4(v.reward)),
-                format!("{:.3}", o.seconds),
-            ])?;
+            runs_csv.push(RunRow {
+                condition: &c.key,
+                label: &c.label,
+                group: &c.group,
+                modules: c.modules,
+                run: r,
+                seed: o.seed,
+                episodes: o.rewards.len(),
+                target_from: o.target_from,
+                first_mean: Fixed(stats::mean(&o.rewards[..w_])),
+                last_mean: Fixed(stats::mean(&o.rewards[o.rewards.len() - w_..])),
+                final_level: Fixed(k.final_level),
+                auc: Fixed(an.auc[ci][r]),
+                reference_level: Fixed(k.initial_level),
+                band: Fixed(k.band),
+                convergence_episodes: k.censored(),
+                reach_episodes: k.reach_censored(),
+                converged: k.episodes.is_some(),
+                level: Fixed(an.summaries[ci].level),
+                level_episodes: Fixed(lt),
+                level_reached: reached,
+                class: v.map(|v| v.class.name()),
+                stuck: v.map(|v| v.class.stuck()),
+                eval_walk: v.map(|v| v.walk),
+                eval_arm: v.map(|v| v.arm),
+                eval_jam: v.map(|v| v.jam),
+                eval_reward: v.map(|v| Fixed(v.reward)),
+                featureless_share: v.map(|v| Fixed(v.featureless)),
+                carried_class: o.carried.as_ref().map(|v| v.class.name()),
+                carried_reward: o.carried.as_ref().map(|v| Fixed(v.reward)),
+                seconds: Fixed(o.seconds),
+            });
         }
     }
-    write_csv(&dir, "runs.csv", w)?;
+    write_csv(&dir, "runs.csv", runs_csv)?;
     // summary.csv
-    let mut w = csv_writer(&[
-        "condition",
-        "label",
-        "group",
-        "modules",
-        "runs",
-        "final_mean",
-        "final_se",
-        "final_ci_lo",
-        "final_ci_hi",
-        "auc_mean",
-        "auc_se",
-        "auc_ci_lo",
-        "auc_ci_hi",
-        "level",
-        "level_reached",
-        "level_km_median",
-        "final_below_level",
-        "stuck",
-        "arm",
-        "jam",
-        "carried_stuck",
-        "carried_still_stuck",
-        "eval_reward",
-        "featureless_share",
-        "convergence_mean",
-        "convergence_se",
-        "convergence_median",
-        "reach_mean",
-        "reach_se",
-        "converged_runs",
-        "seconds_per_run",
-    ])?;
-    for m in &an.summaries {
-        w.write_record([
-            m.key.clone(),
-            m.label.clone(),
-            m.group.clone(),
-            m.modules.to_string(),
-            m.runs.to_string(),
-            f4(m.final_mean),
-            f4(m.final_se),
-            opt(m.final_ci.map(|c| c.0), 4),
-            opt(m.final_ci.map(|c| c.1), 4),
-            f4(m.overall_mean),
-            f4(m.overall_se),
-            opt(m.overall_ci.map(|c| c.0), 4),
-            opt(m.overall_ci.map(|c| c.1), 4),
-            f4(m.level),
-            m.level_reached.to_string(),
-            opt(m.level_median, 0),
-            m.final_below.to_string(),
-            m.stuck.to_string(),
-            m.arm.to_string(),
-            m.jam.to_string(),
-            m.carried_stuck.map_or(String::new(), |v| v.to_string()),
-            m.carried_still_stuck
-                .map_or(String::new(), |v| v.to_string()),
-            f4(m.eval_reward),
-            f4(m.featureless),
-            format!("{:.1}", m.conv_mean),
-            format!("{:.1}", m.conv_se),
-            format!("{:.1}", m.conv_median),
-            format!("{:.1}", m.reach_mean),
-            format!("{:.1}", m.reach_se),
-            m.converged.to_string(),
-            format!("{:.3}", m.seconds_mean),
-        ])?;
-    }
-    write_csv(&dir, "summary.csv", w)?;
+    let summary = an.summaries.iter().map(|m| SummaryRow {
+        condition: &m.key,
+        label: &m.label,
+        group: &m.group,
+        modules: m.modules,
+        runs: m.runs,
+        final_mean: Fixed(m.final_mean),
+        final_se: Fixed(m.final_se),
+        final_ci_lo: m.final_ci.map(|c| Fixed(c.0)),
+        final_ci_hi: m.final_ci.map(|c| Fixed(c.1)),
+        auc_mean: Fixed(m.overall_mean),
+        auc_se: Fixed(m.overall_se),
+        auc_ci_lo: m.overall_ci.map(|c| Fixed(c.0)),
+        auc_ci_hi: m.overall_ci.map(|c| Fixed(c.1)),
+        level: Fixed(m.level),
+        level_reached: m.level_reached,
+        level_km_median: m.level_median.map(Fixed),
+        final_below_level: m.final_below,
+        stuck: m.stuck,
+        arm: m.arm,
+        jam: m.jam,
+        carried_stuck: m.carried_stuck,
+        carried_still_stuck: m.carried_still_stuck,
+        eval_reward: Fixed(m.eval_reward),
+        featureless_share: Fixed(m.featureless),
+        convergence_mean: Fixed(m.conv_mean),
+        convergence_se: Fixed(m.conv_se),
+        convergence_median: Fixed(m.conv_median),
+        reach_mean: Fixed(m.reach_mean),
+        reach_se: Fixed(m.reach_se),
+        converged_runs: m.converged,
+        seconds_per_run: Fixed(m.seconds_mean),
+    });
+    write_csv(&dir, "summary.csv", summary)?;
     // baselines.csv
-    let mut w = csv_writer(&[
-        "condition",
-        "label",
-        "group",
-        "modules",
-        "episodes",
-        "mean_reward",
-        "se",
-    ])?;
-    for r in &an.references {
-        w.write_record([
-            r.key.clone(),
-            r.label.clone(),
-            r.group.clone(),
-            r.modules.to_string(),
-            r.episodes.to_string(),
-            f4(r.mean),
-            f4(r.se),
-        ])?;
-    }
-    write_csv(&dir, "baselines.csv", w)?;
+    let baselines = an.references.iter().map(|r| BaselineRow {
+        condition: &r.key,
+        label: &r.label,
+        group: &r.group,
+        modules: r.modules,
+        episodes: r.episodes,
+        mean_reward: Fixed(r.mean),
+        se: Fixed(r.se),
+    });
+    write_csv(&dir, "baselines.csv", baselines)?;
     // tests.csv, with Holm's correction over each (metric, test) family of the experiment.
     let tests = tests_of(plan, &an);
     let mut holm_p = vec![f64::NAN; tests.len()];
@@ -345,50 +365,28 @@ pub fn report(plan: &Plan, results: &[Vec<RunOutcome>], out: &std::path::Path) -
             holm_p[i] = p;
         }
     }
-    let mut w = csv_writer(&[
-        "group",
-        "metric",
-        "test",
-        "a",
-        "b",
-        "n_a",
-        "n_b",
-        "value_a",
-        "value_b",
-        "statistic",
-        "p",
-        "holm_p",
-        "family_size",
-    ])?;
-    for (t, hp) in tests.iter().zip(&holm_p) {
-        let fam = tests
+    let test_lines = tests.iter().zip(&holm_p).map(|(t, hp)| TestLine {
+        group: &t.group,
+        metric: t.metric,
+        test: t.test,
+        a: &plan.conditions[t.a].key,
+        b: &plan.conditions[t.b].key,
+        n_a: an.summaries[t.a].runs,
+        n_b: an.summaries[t.b].runs,
+        value_a: Fixed(t.value_a),
+        value_b: Fixed(t.value_b),
+        statistic: t.statistic.is_finite().then_some(Fixed(t.statistic)),
+        p: Exp(t.p),
+        holm_p: Exp(*hp),
+        family_size: tests
             .iter()
             .filter(|u| u.metric == t.metric && u.test == t.test)
-            .count();
-        w.write_record([
-            t.group.clone(),
-            t.metric.to_string(),
-            t.test.to_string(),
-            plan.conditions[t.a].key.clone(),
-            plan.conditions[t.b].key.clone(),
-            an.summaries[t.a].runs.to_string(),
-            an.summaries[t.b].runs.to_string(),
-            f4(t.value_a),
-            f4(t.value_b),
-            if t.statistic.is_finite() {
-                f4(t.statistic)
-            } else {
-                String::new()
-            },
-            format!("{:.3e}", t.p),
-            format!("{hp:.3e}"),
-            fam.to_string(),
-        ])?;
-    }
-    write_csv(&dir, "tests.csv", w)?;
+            .count(),
+    });
+    write_csv(&dir, "tests.csv", test_lines)?;
     let groups: Vec<String> = dedup(plan.conditions.iter().map(|c| c.group.clone()));
     // curves.csv and reward plots, one per group.
-    let mut curves = csv_writer(&["condition", "episode", "mean_smoothed_reward", "se"])?;
+    let mut curves = Vec::new();
     let mut plots = Vec::new();
     for g in &groups {
         let mut bands = Vec::new();
@@ -413,12 +411,12 @@ pub fn report(plan: &Plan, results: &[Vec<RunOutcome>], out: &std::path::Path) -
                 (plan.episodes as usize / 400).max(1),
             );
             for ((x, m), e) in b.x.iter().zip(&b.mean).zip(&b.se) {
-                curves.write_record([
-                    c.key.clone(),
-                    x.to_string(),
-                    format!("{m:.4}"),
-                    format!("{e:.4}"),
-                ])?;
+                curves.push(CurvePoint {
+                    condition: &c.key,
+                    episode: Shortest(*x),
+                    mean_smoothed_reward: Fixed(*m),
+                    se: Fixed(*e),
+                });
             }
             bands.push(b);
         }
@@ -708,4 +706,75 @@ fn dedup(it: impl Iterator<Item = String>) -> Vec<String> {
         }
     }
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header<R: Serialize + Default>() -> String {
+        table::header::<R>()
+            .expect("header")
+            .iter()
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+
+    /// The files' columns as the reports have always had them.
+    #[test]
+    fn the_tables_have_their_columns() {
+        assert_eq!(
+            header::<RunRow>(),
+            "condition,label,group,modules,run,seed,episodes,target_from,first_mean,last_mean,\
+             final_level,auc,reference_level,band,convergence_episodes,reach_episodes,converged,\
+             level,level_episodes,level_reached,class,stuck,eval_walk,eval_arm,eval_jam,\
+             eval_reward,featureless_share,carried_class,carried_reward,seconds"
+        );
+        assert_eq!(
+            header::<SummaryRow>(),
+            "condition,label,group,modules,runs,final_mean,final_se,final_ci_lo,final_ci_hi,\
+             auc_mean,auc_se,auc_ci_lo,auc_ci_hi,level,level_reached,level_km_median,\
+             final_below_level,stuck,arm,jam,carried_stuck,carried_still_stuck,eval_reward,\
+             featureless_share,convergence_mean,convergence_se,convergence_median,reach_mean,\
+             reach_se,converged_runs,seconds_per_run"
+        );
+        assert_eq!(header::<SummaryRow>().split(',').count(), 31);
+        assert_eq!(
+            header::<BaselineRow>(),
+            "condition,label,group,modules,episodes,mean_reward,se"
+        );
+        assert_eq!(
+            header::<TestLine>(),
+            "group,metric,test,a,b,n_a,n_b,value_a,value_b,statistic,p,holm_p,family_size"
+        );
+        assert_eq!(
+            header::<CurvePoint>(),
+            "condition,episode,mean_smoothed_reward,se"
+        );
+    }
+
+    #[test]
+    fn empty_fields_and_formats_are_as_before() {
+        let t = TestLine {
+            group: "g, with a comma",
+            metric: "stuck",
+            test: "fisher",
+            a: "x",
+            b: "y",
+            n_a: 3,
+            n_b: 4,
+            value_a: Fixed(1.0),
+            value_b: Fixed(2.5),
+            statistic: None,
+            p: Exp(0.012345),
+            holm_p: Exp(f64::NAN),
+            family_size: 2,
+        };
+        let text = String::from_utf8(table::to_bytes([t]).expect("csv")).expect("utf-8");
+        let want = format!(
+            "\"g, with a comma\",stuck,fisher,x,y,3,4,1.0000,2.5000,,{:.3e},NaN,2",
+            0.012345
+        );
+        assert_eq!(text.lines().nth(1), Some(want.as_str()));
+    }
 }
