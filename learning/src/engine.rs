@@ -4,33 +4,24 @@
 //! synchronous mode reproduces the engine's results bit for bit.
 
 use agent::{AnyPolicy, Learner, SparseCounts};
+use serde::Serialize;
 use shared::config::{Execution, Learning, RunConfig};
 use shared::rng::{self, Pcg64Mcg, Stream};
 use world::episode::{EpisodeCore, Rules};
 use world::Lattice;
 
-/// What one episode did.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// What one episode did: the engine's row of a trace's `curve.csv` (only values the seed
+/// determines; the run's `curve.csv` adds its `event`, [`crate::output::CurveLine`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct EpisodeResult {
     pub episode: u32,
     pub modules: u32,
+    #[serde(serialize_with = "crate::table::shortest")]
     pub reward: f64,
     /// Actions that moved a module.
     pub moves: u64,
     /// Move actions that failed (NOP is neither).
     pub failed: u64,
-}
-
-impl EpisodeResult {
-    pub const CSV_HEADER: &'static str = "episode,modules,reward,moves,failed";
-
-    /// One `curve.csv` row: only values the seed determines.
-    pub fn csv_row(&self) -> String {
-        format!(
-            "{},{},{},{},{}",
-            self.episode, self.modules, self.reward, self.moves, self.failed
-        )
-    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -41,12 +32,24 @@ pub enum EngineError {
     Policy(#[from] agent::init::InitError),
 }
 
+/// Generator states that do not fit the engine ([`Engine::set_rng_states`]).
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum RngStateError {
+    #[error("{have} module generator states for {modules} modules")]
+    Count { have: usize, modules: usize },
+    #[error("a module generator state does not decode")]
+    Module,
+    #[error("the world generator state does not decode")]
+    World,
+}
+
 pub use agent::init::initial_policy;
 
 /// One module's turn of a synchronous episode as the engine played it (see
 /// [`Engine::run_episode_traced`]): what it observed just before its turn, the action its
 /// learner chose (an index into the run's action set) and whether it moved.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// A row of a trace's `trace.csv`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct TurnRecord {
     pub episode: u32,
     /// The round (0-based).
@@ -54,6 +57,7 @@ pub struct TurnRecord {
     pub module: u32,
     pub observation: u32,
     pub action: usize,
+    #[serde(serialize_with = "crate::table::digit")]
     pub moved: bool,
 }
 
@@ -325,18 +329,21 @@ impl Engine {
     }
 
     /// Restores the generators saved by [`Engine::rng_states`].
-    pub fn set_rng_states(&mut self, modules: &[Vec<u8>], world: &[u8]) -> Result<(), String> {
+    pub fn set_rng_states(
+        &mut self,
+        modules: &[Vec<u8>],
+        world: &[u8],
+    ) -> Result<(), RngStateError> {
         if modules.len() != self.module_rngs.len() {
-            return Err(format!(
-                "{} module generator states for {} modules",
-                modules.len(),
-                self.module_rngs.len()
-            ));
+            return Err(RngStateError::Count {
+                have: modules.len(),
+                modules: self.module_rngs.len(),
+            });
         }
         let restored: Option<Vec<Pcg64Mcg>> = modules.iter().map(|m| rng::load_state(m)).collect();
-        self.module_rngs = restored.ok_or("a module generator state does not decode")?;
+        self.module_rngs = restored.ok_or(RngStateError::Module)?;
         self.core
-            .set_rng(rng::load_state(world).ok_or("the world generator state does not decode")?);
+            .set_rng(rng::load_state(world).ok_or(RngStateError::World)?);
         Ok(())
     }
 

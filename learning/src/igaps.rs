@@ -42,6 +42,7 @@ use crate::checkpoint::Checkpoint;
 use crate::engine::{Engine, EngineError, EpisodeResult};
 use crate::output::mean_reward;
 use agent::{AnyPolicy, Learner};
+use serde::{Deserialize, Serialize};
 use shared::config::{IgapsSchedule, Learning, RunConfig, StagePlacement};
 use shared::rng::{self, RngCore, Stream};
 use std::collections::VecDeque;
@@ -61,7 +62,17 @@ pub enum IgapsError {
     #[error("field `igaps.sizes`: must be non-empty and increasing, got {0:?}")]
     BadSizes(Vec<u32>),
     #[error("the curve does not follow the IGAPS plan: {0}")]
-    Curve(String),
+    Curve(#[from] OffPlan),
+}
+
+/// A curve's row that the IGAPS plan does not have: its robot is not the stage's.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("episode {episode}: {modules} modules, the IGAPS plan has {planned} in stage {stage}")]
+pub struct OffPlan {
+    pub episode: u32,
+    pub modules: u32,
+    pub planned: u32,
+    pub stage: usize,
 }
 
 /// Why a stage ended.
@@ -112,21 +123,45 @@ impl StageRecord {
     }
 }
 
+/// A row of `stages.csv`: a [`StageRecord`] (its `final_mean` as `{}` prints it).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct StageLine {
+    pub stage: usize,
+    pub modules: u32,
+    pub first_episode: u32,
+    pub episodes: u32,
+    pub end: String,
+    #[serde(serialize_with = "crate::table::shortest")]
+    pub final_mean: f64,
+}
+
+impl From<&StageRecord> for StageLine {
+    fn from(r: &StageRecord) -> StageLine {
+        StageLine {
+            stage: r.stage,
+            modules: r.modules,
+            first_episode: r.first_episode,
+            episodes: r.episodes,
+            end: r.end.name().to_string(),
+            final_mean: r.final_mean,
+        }
+    }
+}
+
 /// `stages.csv`'s text.
 pub fn stages_csv(stages: &[StageRecord]) -> String {
-    let mut s = String::from("stage,modules,first_episode,episodes,end,final_mean\n");
-    for r in stages {
-        s.push_str(&format!(
-            "{},{},{},{},{},{}\n",
-            r.stage,
-            r.modules,
-            r.first_episode,
-            r.episodes,
-            r.end.name(),
-            r.final_mean
-        ));
-    }
-    s
+    // Into memory, of numbers and our own words: nothing fails.
+    crate::table::to_string(stages.iter().map(StageLine::from)).unwrap_or_default()
+}
+
+/// The stages of the `stages.csv` at `path`.
+pub fn read_stages(path: &std::path::Path) -> anyhow::Result<Vec<StageLine>> {
+    use anyhow::Context as _;
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(crate::table::from_bytes(
+        &bytes,
+        &path.display().to_string(),
+    )?)
 }
 
 /// The schedule in force for `cfg`: its own, or the defaults for its robot.
@@ -343,7 +378,7 @@ impl StagePlan {
     /// Where a run that has done `rows` stands: the stages it finished and the stage it
     /// is in (`None` when every stage is over). Refuses rows whose `modules` column does
     /// not follow the plan (a curve of another run).
-    pub fn position(&self, rows: &[EpisodeResult]) -> Result<Position, String> {
+    pub fn position(&self, rows: &[EpisodeResult]) -> Result<Position, OffPlan> {
         let mut done = Vec::new();
         let mut start = 0usize;
         for k in 0..self.stages() {
@@ -357,12 +392,12 @@ impl StagePlan {
                 }
                 let r = &rows[start + len];
                 if r.modules != self.size(k) {
-                    return Err(format!(
-                        "episode {}: {} modules, the IGAPS plan has {} in stage {k}",
-                        r.episode,
-                        r.modules,
-                        self.size(k)
-                    ));
+                    return Err(OffPlan {
+                        episode: r.episode,
+                        modules: r.modules,
+                        planned: self.size(k),
+                        stage: k,
+                    });
                 }
                 len += 1;
             };
@@ -386,7 +421,7 @@ impl StagePlan {
     }
 
     /// Where a run resumes from a checkpoint taken after `rows` (see [`ResumePoint`]).
-    pub fn resume_point(&self, rows: &[EpisodeResult]) -> Result<ResumePoint, String> {
+    pub fn resume_point(&self, rows: &[EpisodeResult]) -> Result<ResumePoint, OffPlan> {
         let pos = self.position(rows)?;
         Ok(match pos.current {
             Some((stage, start)) => ResumePoint {
@@ -549,7 +584,7 @@ pub fn run_igaps_from(
     // The engine of the stage under way at the checkpoint, and the episode it began at.
     let mut resumed: Option<(Engine, usize)> = None;
     if let Some(r) = resume {
-        let at = plan.resume_point(&r.rows).map_err(IgapsError::Curve)?;
+        let at = plan.resume_point(&r.rows)?;
         rows = r.rows;
         stages = at.done;
         first_stage = at.stage;
