@@ -130,21 +130,27 @@ impl<T: Transport> Agent<T> {
     }
 
     /// A control message in the middle of an asynchronous episode: heartbeats are answered,
-    /// `Shutdown` stops the agent, anything else waits for no one and is ignored.
+    /// `Shutdown` stops the agent, and anything else (the episode's `EpisodeEnd`, which can
+    /// overtake the world's last `ActResult`: no order holds between two senders) is kept
+    /// for when the episode is over (`Agent::deferred`).
     fn control_mid_episode(&mut self, bytes: &[u8]) -> Result<(), AgentError> {
         if shared::messages::direction_of(bytes) == Some(Direction::AgentToAgent as u8) {
             self.keep_agent_message(bytes);
+            return Ok(());
+        }
+        if matches!(self.t.last_sender(), Some(Peer::Agent(_))) {
+            tracing::warn!(
+                module = self.me,
+                "an agent's message for the coordinator's direction; ignored"
+            );
             return Ok(());
         }
         match decode::<CoordinatorToAgent>(Direction::CoordinatorToAgent, bytes) {
             Ok(CoordinatorToAgent::Ping { nonce }) => Ok(self.pong(nonce)?),
             Ok(CoordinatorToAgent::Shutdown) => Err(AgentError::ShutDownMidEpisode),
             Ok(other) => {
-                tracing::warn!(
-                    module = self.me,
-                    ?other,
-                    "control message mid-episode ignored"
-                );
+                tracing::debug!(module = self.me, ?other, "control message mid-episode kept");
+                self.deferred.push(other);
                 Ok(())
             }
             Err(e) => Err(AgentError::BadControl(e)),

@@ -99,6 +99,9 @@ pub struct Agent<T> {
     /// episode.
     moved: u64,
     welcomed: bool,
+    /// The coordinator's messages that came during an asynchronous episode (its
+    /// `EpisodeEnd` may overtake the world's last frame), taken once it is over.
+    deferred: Vec<CoordinatorToAgent>,
     /// Learning by agreement: the session with the neighbours (`agreement.rs`).
     agreement: agreement::AgreementState,
     /// Synchronous rounds: the episode's draws and choices, not counted yet, and the
@@ -122,6 +125,7 @@ impl<T: Transport> Agent<T> {
             episode: None,
             moved: 0,
             welcomed: false,
+            deferred: Vec::new(),
             agreement: Default::default(),
             rounds: Default::default(),
         }
@@ -251,6 +255,10 @@ impl<T: Transport> Agent<T> {
                 self.learner.begin_episode(beta);
                 self.episode = Some(episode);
                 self.moved = self.run_async_episode(episode, steps)?;
+                // What the coordinator said before the episode was over, in its order.
+                for m in std::mem::take(&mut self.deferred) {
+                    self.on_coordinator(m)?;
+                }
             }
             WorldToAgent::Contact {
                 module,
