@@ -57,8 +57,12 @@ impl Coordinator {
                         return cmd.split_whitespace().map(str::to_string).collect();
                     }
                 }
-                Err(_) => panic!(
-                    "no join command printed within {secs} s; stderr:\n{}",
+                Err(e) => panic!(
+                    "no join command printed within {secs} s ({}); stderr:\n{}",
+                    match e {
+                        std::sync::mpsc::RecvTimeoutError::Disconnected => "the coordinator ended",
+                        std::sync::mpsc::RecvTimeoutError::Timeout => "timed out",
+                    },
                     self.stderr()
                 ),
             }
@@ -199,7 +203,7 @@ fn a_killed_remote_agent_rejoins() {
             "--modules",
             "3",
             "--episodes",
-            "400",
+            "3000",
             "--steps",
             "20",
             "--seed",
@@ -221,7 +225,18 @@ fn a_killed_remote_agent_rejoins() {
         assert!(t0.elapsed() < Duration::from_secs(30), "{}", c.stderr());
         std::thread::sleep(Duration::from_millis(20));
     }
-    std::thread::sleep(Duration::from_millis(1000));
+    // As soon as an episode has ended: planned rounds run 400 episodes of 3 modules in
+    // well under a second here, so a kill after a fixed pause came after the run's end
+    // (the coordinator had exited and printed no second join command).
+    let rows = || {
+        std::fs::read_to_string(s.join("swarm/curve.csv"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0)
+    };
+    while rows() < 2 {
+        assert!(t0.elapsed() < Duration::from_secs(60), "{}", c.stderr());
+        std::thread::sleep(Duration::from_millis(5));
+    }
     a.kill().expect("kill the remote agent");
     let _ = a.wait();
     let again = c.join_command(60);
@@ -234,7 +249,7 @@ fn a_killed_remote_agent_rejoins() {
     assert!(err.contains("agent 1 failed"), "{err}");
     let curve = std::fs::read_to_string(s.join("swarm/curve.csv")).expect("curve");
     assert!(curve.contains("agent-1-restarted"), "{curve}");
-    assert_eq!(curve.lines().count(), 401, "every episode ran");
+    assert_eq!(curve.lines().count(), 3001, "every episode ran");
 }
 
 /// Two network namespaces joined by a veth pair: two hosts on one machine.
