@@ -29,20 +29,32 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
         what: &str,
         mut pick: impl FnMut(AgentToCoordinator) -> Result<(u32, V), AgentToCoordinator>,
     ) -> Result<Vec<Option<V>>> {
-        let mut got: Vec<Option<V>> = (0..self.roster.n).map(|_| None).collect();
-        let mut killed = vec![false; self.roster.n as usize];
+        let n = self.roster.n as usize;
+        let mut got: Vec<Option<V>> = (0..n).map(|_| None).collect();
+        let mut killed = vec![false; n];
+        let mut wanted = vec![false; n];
+        for &i in from {
+            if let Some(w) = wanted.get_mut(i as usize) {
+                *w = true;
+            }
+        }
+        // The agents still to answer, counted once and then kept by each answer (a
+        // message costs the same at any size); counted again only after a death.
+        let pending = |d: &Self, got: &[Option<V>]| {
+            d.living()
+                .filter(|&i| wanted[i as usize] && got[i as usize].is_none())
+                .count()
+        };
+        let mut left = pending(self, &got);
         loop {
-            let waiting: Vec<u32> = self
-                .living()
-                .filter(|&i| from.contains(&i) && got[i as usize].is_none())
-                .collect();
-            if waiting.is_empty() {
+            if left == 0 {
                 return Ok(got);
             }
             match self.poll(what, self.opts.agent_timeout)? {
                 None => {
-                    let fresh: Vec<u32> = waiting
-                        .into_iter()
+                    let fresh: Vec<u32> = self
+                        .living()
+                        .filter(|&i| wanted[i as usize] && got[i as usize].is_none())
                         .filter(|&i| !std::mem::replace(&mut killed[i as usize], true))
                         .collect();
                     if fresh.is_empty() {
@@ -50,13 +62,20 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
                     }
                     self.kill_silent(&fresh, what);
                 }
-                Some(Up::Died(i, why)) => self.on_death(i, &why)?,
+                Some(Up::Died(i, why)) => {
+                    self.on_death(i, &why)?;
+                    left = pending(self, &got);
+                }
                 Some(Up::Agent(AgentToCoordinator::Problem { module, message })) => {
                     bail!("agent {module}: {message}")
                 }
                 Some(Up::Agent(m)) => match pick(m) {
                     Ok((i, v)) if i < self.roster.n && !self.is_dead(i) => {
-                        got[i as usize].get_or_insert(v);
+                        let slot = &mut got[i as usize];
+                        if slot.is_none() && wanted[i as usize] {
+                            left -= 1;
+                        }
+                        slot.get_or_insert(v);
                     }
                     Ok((i, _)) => {
                         tracing::warn!(module = i, "message from a dead or unknown module ignored")
@@ -66,10 +85,12 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
                     }
                 },
                 Some(Up::World(WorldToCoordinator::AgentSilent { module, episode })) => {
-                    self.silent(module, episode)?
+                    self.silent(module, episode)?;
+                    left = pending(self, &got);
                 }
                 Some(Up::World(WorldToCoordinator::AgentGone { module, episode })) => {
-                    self.gone(module, &world_saw_gone(episode))?
+                    self.gone(module, &world_saw_gone(episode))?;
+                    left = pending(self, &got);
                 }
                 Some(Up::World(m)) => bail!(
                     "unexpected message from the world-server while waiting for {what}: {m:?}"
