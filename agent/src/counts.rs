@@ -90,6 +90,19 @@ impl Counts {
     }
 }
 
+/// What is wrong with counters that came over the wire ([`SparseCounts::validate`]).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum CountsError {
+    #[error("counters for {got} actions, policy has {actions}")]
+    Actions { got: u32, actions: usize },
+    #[error("counter rows do not match the observation list")]
+    Rows,
+    #[error("observations not in increasing order")]
+    OutOfOrder,
+    #[error("observation out of range (policy has {observations})")]
+    OutOfRange { observations: usize },
+}
+
 /// Counters in canonical sparse form: the rows of the observations seen, in increasing
 /// order of observation. This is what agents send for pooled learning and what every
 /// update iterates, so floating-point sums run in the same order everywhere.
@@ -127,23 +140,21 @@ impl SparseCounts {
     }
 
     /// Checks the shape against a policy's (for counters that came over the wire).
-    pub fn validate(&self, observations: usize, actions: usize) -> Result<(), String> {
+    pub fn validate(&self, observations: usize, actions: usize) -> Result<(), CountsError> {
         if self.actions as usize != actions {
-            return Err(format!(
-                "counters for {} actions, policy has {actions}",
-                self.actions
-            ));
+            return Err(CountsError::Actions {
+                got: self.actions,
+                actions,
+            });
         }
         if self.counts.len() != self.obs.len() * actions {
-            return Err("counter rows do not match the observation list".into());
+            return Err(CountsError::Rows);
         }
         if self.obs.windows(2).any(|w| w[0] >= w[1]) {
-            return Err("observations not in increasing order".into());
+            return Err(CountsError::OutOfOrder);
         }
         if self.obs.last().is_some_and(|&o| o as usize >= observations) {
-            return Err(format!(
-                "observation out of range (policy has {observations})"
-            ));
+            return Err(CountsError::OutOfRange { observations });
         }
         Ok(())
     }

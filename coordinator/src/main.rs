@@ -143,7 +143,7 @@ enum Command {
         /// module sees, and is asked again only when that view changed) or `turns` (a
         /// horizon of one round: each module's turn is one message to its agent and one
         /// answer, in the round's order); the same curve either way (BENCHMARKS.md).
-        #[arg(long, value_name = "plans|turns", default_value_t = world::server::RoundProtocol::default())]
+        #[arg(long, value_enum, default_value_t = world::server::RoundProtocol::default())]
         rounds: world::server::RoundProtocol,
     },
     /// Reproduce one of the seeds' experiments: parallel runs, CSVs and PNG plots.

@@ -27,16 +27,7 @@ pub const FORMAT_VERSION: u16 = 3;
 pub const FILE_NAME: &str = "checkpoint.bin";
 
 /// One row of the curve, as format versions 1 and 2 saved it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Row {
-    pub episode: u32,
-    pub modules: u32,
-    pub reward: f64,
-    pub moves: u64,
-    pub failed: u64,
-    /// The `event` column (empty when nothing happened).
-    pub event: String,
-}
+pub type Row = crate::output::CurveRow;
 
 /// A run's state after `episodes_done` episodes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -325,21 +316,7 @@ impl Checkpoint {
 
 /// The rows and events of a curve as format versions 1 and 2 saved it.
 pub fn unzip_rows(curve: &[Row]) -> (Vec<EpisodeResult>, Vec<String>) {
-    curve
-        .iter()
-        .map(|r| {
-            (
-                EpisodeResult {
-                    episode: r.episode,
-                    modules: r.modules,
-                    reward: r.reward,
-                    moves: r.moves,
-                    failed: r.failed,
-                },
-                r.event.clone(),
-            )
-        })
-        .unzip()
+    crate::output::unzip_curve(curve.iter().cloned())
 }
 
 /// Puts a checkpoint's state into a fresh engine of the same run.

@@ -59,16 +59,36 @@ pub struct CurveLine<'a> {
 }
 
 /// One row of `curve.csv` as it is read (`event` empty where absent: curves written
-/// before the column existed read too).
-#[derive(Clone, Debug, Deserialize)]
-struct CurveRecord {
-    episode: u32,
-    modules: u32,
-    reward: f64,
-    moves: u64,
-    failed: u64,
+/// before the column existed read too), and as checkpoints of format versions 1 and 2
+/// saved it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CurveRow {
+    pub episode: u32,
+    pub modules: u32,
+    pub reward: f64,
+    pub moves: u64,
+    pub failed: u64,
+    /// The `event` column (empty when nothing happened).
     #[serde(default)]
-    event: String,
+    pub event: String,
+}
+
+/// The episodes of `rows`, and their events beside them.
+pub fn unzip_curve(rows: impl IntoIterator<Item = CurveRow>) -> (Vec<EpisodeResult>, Vec<String>) {
+    rows.into_iter()
+        .map(|r| {
+            (
+                EpisodeResult {
+                    episode: r.episode,
+                    modules: r.modules,
+                    reward: r.reward,
+                    moves: r.moves,
+                    failed: r.failed,
+                },
+                r.event,
+            )
+        })
+        .unzip()
 }
 
 impl EpisodeResult {
@@ -132,22 +152,8 @@ pub fn read_curve_events(path: &Path) -> Result<(Vec<EpisodeResult>, Vec<String>
 
 /// Parses the text of a `curve.csv` (`name` names it in errors) with its `event` column.
 pub fn parse_curve(bytes: &[u8], name: &str) -> Result<(Vec<EpisodeResult>, Vec<String>)> {
-    let records: Vec<CurveRecord> = table::from_bytes(bytes, name)?;
-    Ok(records
-        .into_iter()
-        .map(|r| {
-            (
-                EpisodeResult {
-                    episode: r.episode,
-                    modules: r.modules,
-                    reward: r.reward,
-                    moves: r.moves,
-                    failed: r.failed,
-                },
-                r.event,
-            )
-        })
-        .unzip())
+    let rows: Vec<CurveRow> = table::from_bytes(bytes, name)?;
+    Ok(unzip_curve(rows))
 }
 
 /// A row of `timings.csv` (the seconds printed to the digits of their row).

@@ -73,7 +73,10 @@ pub enum AgentError {
     #[error("shut down mid-episode")]
     ShutDownMidEpisode,
     #[error("pooled counters of episode {episode} refused: {why}")]
-    BadCounts { episode: u32, why: String },
+    BadCounts {
+        episode: u32,
+        why: crate::counts::CountsError,
+    },
     #[error("observation {0} out of range")]
     ObservationOutOfRange(u32),
     #[error(transparent)]

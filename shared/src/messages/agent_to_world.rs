@@ -24,30 +24,46 @@ pub struct Table {
     pub actions: Vec<u8>,
 }
 
+/// What is wrong with a table's shape ([`Table::validate`]).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum TableError {
+    #[error("views not strictly increasing")]
+    ViewsOutOfOrder,
+    #[error("a view beyond the {observations} observations")]
+    ViewOutOfRange { observations: usize },
+    #[error("{actions} actions for {views} views of {rounds} rounds")]
+    Shape {
+        actions: usize,
+        views: usize,
+        rounds: u32,
+    },
+    #[error("an action beyond the {action_count} actions")]
+    ActionOutOfRange { action_count: usize },
+}
+
 impl Table {
     /// Checks the table's shape: `rounds` rounds, increasing views below `observations`,
     /// as many actions as views times rounds, each below `action_count`.
-    pub fn validate(&self, observations: usize, action_count: usize) -> Result<(), String> {
+    pub fn validate(&self, observations: usize, action_count: usize) -> Result<(), TableError> {
         if self.views.windows(2).any(|w| w[0] >= w[1]) {
-            return Err("views not strictly increasing".into());
+            return Err(TableError::ViewsOutOfOrder);
         }
         if self
             .views
             .last()
             .is_some_and(|&v| usize::from(v) >= observations)
         {
-            return Err(format!("a view beyond the {observations} observations"));
+            return Err(TableError::ViewOutOfRange { observations });
         }
         if self.actions.len() != self.views.len() * self.rounds as usize {
-            return Err(format!(
-                "{} actions for {} views of {} rounds",
-                self.actions.len(),
-                self.views.len(),
-                self.rounds
-            ));
+            return Err(TableError::Shape {
+                actions: self.actions.len(),
+                views: self.views.len(),
+                rounds: self.rounds,
+            });
         }
         if self.actions.iter().any(|&a| usize::from(a) >= action_count) {
-            return Err(format!("an action beyond the {action_count} actions"));
+            return Err(TableError::ActionOutOfRange { action_count });
         }
         Ok(())
     }

@@ -53,7 +53,7 @@ struct ServeArgs {
     /// the rounds to come under its view, asked again when its view changed) or `turns`
     /// (a horizon of one round: one look and one answer per module, in the round's
     /// order); the same curve.
-    #[arg(long, default_value_t = RoundProtocol::default())]
+    #[arg(long, value_enum, default_value_t = RoundProtocol::default())]
     rounds: RoundProtocol,
     #[command(flatten)]
     net: TransportArgs,

@@ -89,27 +89,27 @@ impl<T: Transport + StateBroadcast> World<T> {
         seed: u64,
         modules: &[(i32, i32)],
         obstacles: &[(i32, i32)],
-    ) -> Result<(), String> {
+    ) -> Result<(), StageError> {
         let n = modules.len();
         if n == 0 || n > self.agents as usize {
-            return Err(format!(
-                "{n} modules, the swarm has 1..={} agents",
-                self.agents
-            ));
+            return Err(StageError::Size {
+                n,
+                agents: self.agents,
+            });
         }
         let pos =
             |v: &[(i32, i32)]| -> Vec<Pos> { v.iter().map(|&(x, y)| Pos::new(x, y)).collect() };
         let (m, o) = (pos(modules), pos(obstacles));
         let cells: std::collections::HashSet<Pos> = m.iter().copied().collect();
         if cells.len() != n {
-            return Err("two modules in one cell".into());
+            return Err(StageError::SharedCell);
         }
         if o.iter().any(|p| cells.contains(p)) {
-            return Err("a module on an obstacle".into());
+            return Err(StageError::OnObstacle);
         }
         let lattice = Lattice::new(m, o);
         if !lattice.is_connected() {
-            return Err("the robot is not face-connected".into());
+            return Err(StageError::NotConnected);
         }
         self.core.set_robot(lattice, seed);
         Ok(())
@@ -121,4 +121,17 @@ impl<T: Transport + StateBroadcast> World<T> {
         };
         Ok(self.tell_coordinator(&msg)?)
     }
+}
+
+/// Why the world refused an IGAPS stage's robot.
+#[derive(Debug, thiserror::Error)]
+enum StageError {
+    #[error("{n} modules, the swarm has 1..={agents} agents")]
+    Size { n: usize, agents: u32 },
+    #[error("two modules in one cell")]
+    SharedCell,
+    #[error("a module on an obstacle")]
+    OnObstacle,
+    #[error("the robot is not face-connected")]
+    NotConnected,
 }

@@ -26,7 +26,7 @@ use shared::transport::{Incoming, Peer, StateBroadcast, Transport};
 use std::time::{Duration, Instant};
 
 /// How far ahead a synchronous round is planned (the curve is the same either way).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum RoundProtocol {
     /// A horizon of one round and no table: a `Look` and a one-action `Plan` at every
     /// turn, in the round's order (one frame each way per turn).
@@ -48,24 +48,12 @@ impl RoundProtocol {
     }
 }
 
-impl std::str::FromStr for RoundProtocol {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<RoundProtocol, String> {
-        match s {
-            "turns" => Ok(RoundProtocol::Turns),
-            "plans" => Ok(RoundProtocol::Plans),
-            other => Err(format!("`{other}`: expected `turns` or `plans`")),
-        }
-    }
-}
-
 impl std::fmt::Display for RoundProtocol {
+    /// The name `--rounds` takes ([`clap::ValueEnum`]).
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            RoundProtocol::Turns => "turns",
-            RoundProtocol::Plans => "plans",
-        })
+        use clap::ValueEnum;
+        let name = self.to_possible_value().map(|v| v.get_name().to_owned());
+        f.write_str(name.as_deref().unwrap_or("?"))
     }
 }
 
@@ -435,7 +423,7 @@ impl<T: Transport + StateBroadcast> World<T> {
         } else if t.rounds != rounds {
             Some(format!("{} rounds, {rounds} expected", t.rounds))
         } else if let Err(e) = t.validate(self.cfg.observation.count(), self.cfg.actions.count()) {
-            Some(e)
+            Some(e.to_string())
         } else if t.plan_of(view).is_none() {
             Some("no plan of the looked-at view".to_string())
         } else {
@@ -480,10 +468,12 @@ mod tests {
 
     #[test]
     fn round_protocols_parse_and_print() {
+        use clap::ValueEnum;
         for p in [RoundProtocol::Turns, RoundProtocol::Plans] {
-            assert_eq!(p.to_string().parse::<RoundProtocol>(), Ok(p));
+            assert_eq!(RoundProtocol::from_str(&p.to_string(), false), Ok(p));
         }
-        assert!("batched".parse::<RoundProtocol>().is_err());
+        assert_eq!(RoundProtocol::Plans.to_string(), "plans");
+        assert!(RoundProtocol::from_str("batched", false).is_err());
         assert_eq!(RoundProtocol::Turns.horizon(), 1);
     }
 
