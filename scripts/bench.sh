@@ -206,12 +206,12 @@ bench_rounds() {
 # the engine alone at 10^4, 10^5 and 10^6 modules (one episode of 5 rounds each).
 scale_ticks() { awk '{print $14+$15}' /proc/"$1"/stat 2>/dev/null || echo 0; }
 bench_scale() {
-    local n e d c t0 l up first pids before after per rss pss k p
+    local n e d c t0 l up first pids before after per rss pss k p split
     declare -A EP=([6]=200 [70]=30 [300]=10 [1000]=10)
     [ "$QUICK" = 1 ] && EP=([6]=50 [70]=10 [300]=4 [1000]=4)
     echo
     echo "== scale: the synchronous swarm from 6 to 1,000 agents (pooled GAPS, T = 50, --seed 1, default placement)"
-    printf '%6s %8s %9s %9s %10s %13s %11s %9s %9s %7s %6s\n' agents episodes "up (s)" "1st ep (s)" episodes/s "ms/agent/ep" "idle CPU %" "RSS kB" "PSS kB" curve load
+    printf '%6s %8s %9s %9s %10s %13s %11s %11s %11s %9s %9s %7s %6s\n' agents episodes "up (s)" "1st ep (s)" episodes/s "ms/agent/ep" "play ms/ag" "learn ms/ag" "idle CPU %" "RSS kB" "PSS kB" curve load
     for n in 6 70 300 1000; do
         e=${EP[$n]}
         d=$OUT/scale$n
@@ -219,11 +219,21 @@ bench_scale() {
         l=$(load)
         "$B/coordinator" train --modules "$n" --episodes "$e" --seed 1 --out "$d-engine" >"$d-engine.log" 2>&1
         # The timed run (nothing paused), then the idle run (the coordinator stopped).
-        if ! "$B/coordinator" swarm --modules "$n" --episodes "$e" --seed 1 --out "$d" >"$d.log" 2>&1; then
+        # (with each episode's split into the world playing it and the agents learning
+        # from it: the coordinator's debug event "episode timed")
+        if ! RUST_LOG=warn,coordinator::swarm::episode=debug "$B/coordinator" swarm --modules "$n" --episodes "$e" --seed 1 --out "$d" >"$d.log" 2>&1; then
             echo "  $n agents: $(grep -v '^\s*$' "$d.log" | tail -1)"
             continue
         fi
         per=$(awk -F, '$1=="per_episode"{print $2}' "$d/timings.csv" 2>/dev/null)
+        split=$(awk -v n="$n" '/episode timed/ {
+                gsub(/\033\[[0-9;]*m/, "")
+                for (i = 1; i <= NF; i++) {
+                    if ($i ~ /^play_ms=/) { sub(/^play_ms=/, "", $i); p += $i }
+                    if ($i ~ /^learn_ms=/) { sub(/^learn_ms=/, "", $i); l += $i }
+                }
+                k++ }
+            END { if (k) printf "%.3f %.3f", p / k / n, l / k / n; else printf "- -" }' "$d.log")
         rm -rf "$d-idle"
         t0=$(date +%s%N)
         "$B/coordinator" swarm --modules "$n" --episodes 100000 --seed 1 --out "$d-idle" >"$d-idle.log" 2>&1 &
@@ -261,15 +271,17 @@ bench_scale() {
         wait "$c" 2>/dev/null || true
         local same=differs
         cmp -s "$d/curve.csv" "$d-engine/curve.csv" && same="= engine"
-        awk -v n="$n" -v e="$e" -v up="$up" -v f="$first" -v per="${per:-0}" -v ticks=$((after - before)) \
+        awk -v n="$n" -v e="$e" -v up="$up" -v f="$first" -v per="${per:-0}" -v ticks=$((after - before)) -v sp="$split" \
             -v rss=$((rss / (k > 0 ? k : 1))) -v pss=$((pss / (k > 0 ? k : 1))) -v same="$same" -v l="$l" 'BEGIN{
-            printf "%6d %8d %9s %9s %10.2f %13.3f %11.2f %9d %9d %7s %6s\n", n, e, up, f, (per > 0 ? 1/per : 0),
-                per*1e3/n, ticks/5, rss, pss, same, l }'
+            split(sp, s, " ");
+            printf "%6d %8d %9s %9s %10.2f %13.3f %11s %11s %11.2f %9d %9d %7s %6s\n", n, e, up, f, (per > 0 ? 1/per : 0),
+                per*1e3/n, s[1], s[2], ticks/5, rss, pss, same, l }'
         echo "  $n agents: load $l at start, $(load) at the end; $(grep -c 'failed (' "$d.log") agents failed" >>"$OUT/scale.txt"
     done
     echo "  up: every agent process started; 1st ep: the first episode's row written (both from the launch);"
     echo "  idle CPU: all agents together over 5 s with the coordinator stopped (% of one core);"
-    echo "  ms/agent/ep: timings.csv's per_episode over the agents"
+    echo "  ms/agent/ep: timings.csv's per_episode over the agents; play / learn ms/ag: the mean episode's"
+    echo "  time from RunEpisode to the world's EpisodeDone, and from there to the last agent's Updated, over the agents"
     echo
     echo "== scale: the engine alone (coordinator train, 1 episode of 5 rounds)"
     printf '%9s %10s %14s %6s\n' modules "wall (s)" "max RSS (MB)" load

@@ -27,6 +27,7 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
         let cfg = self.cfg.clone();
         let cfg = &cfg;
         let dead_before = self.roster.dead.iter().filter(|&&d| d).count() as u64;
+        let started = std::time::Instant::now();
         self.tell_world(&CoordinatorToWorld::RunEpisode {
             episode: e,
             modules: self.roster.n,
@@ -61,6 +62,7 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
             }
         };
         self.world_refused = done.refused;
+        let played = started.elapsed();
         if done.episode != e {
             bail!(
                 "the world-server finished episode {}, expected {e}",
@@ -141,6 +143,14 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
                 updates[i as usize] = Some(v);
             }
         }
+        // Where an episode's time goes (RUST_LOG=coordinator=debug): the world playing it,
+        // then the agents learning from it (the control messages of the episode's end).
+        tracing::debug!(
+            episode = e,
+            play_ms = played.as_secs_f64() * 1e3,
+            learn_ms = (started.elapsed() - played).as_secs_f64() * 1e3,
+            "episode timed"
+        );
         let got: Vec<Answer> = updates.into_iter().flatten().collect();
         traffic.agent_to_agent = got.iter().map(|g| g.messages).sum();
         traffic.agent_to_agent_bytes = got.iter().map(|g| g.bytes).sum();
