@@ -523,7 +523,7 @@ fn the_world_goes_on_when_an_agent_left() {
                 "{execution}: no EpisodeDone"
             );
             for a in agents.iter_mut() {
-                let Some(Incoming::Hot(f)) = a.try_recv().expect("recv") else {
+                let Some(Incoming::Hot(f)) = a.try_recv().expect("recv").map(|r| r.msg) else {
                     continue;
                 };
                 let reply = match WorldToAgent::decode(&f).expect("a frame") {
@@ -575,8 +575,8 @@ fn the_world_goes_on_when_an_agent_left() {
                 a.send_hot(Peer::World, &reply.encode())
                     .expect("to the world");
             }
-            while let Some(m) = coord.try_recv().expect("recv") {
-                let Incoming::Ctrl(b) = m else { continue };
+            while let Some(r) = coord.try_recv().expect("recv") {
+                let Incoming::Ctrl(b) = r.msg else { continue };
                 if let Ok(WorldToCoordinator::EpisodeDone(d)) =
                     decode(Direction::WorldToCoordinator, &b)
                 {

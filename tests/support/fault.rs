@@ -24,7 +24,7 @@ use shared::messages::agent_to_world::{AgentToWorld, Plan, Table};
 use shared::messages::coordinator_to_world::CoordinatorToWorld;
 use shared::messages::world_to_agent::WorldToAgent;
 use shared::messages::{decode, encode, kind, Direction, PROTOCOL_VERSION};
-use shared::transport::{HotFrame, Incoming, Peer, Transport, TransportError};
+use shared::transport::{HotFrame, Incoming, Peer, Received, Transport, TransportError};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -344,8 +344,12 @@ impl<T: Transport> FaultyTransport<T> {
     }
 
     /// Looks at a message on its way to the agent.
-    fn incoming(&mut self, msg: Option<Incoming>) -> Result<Option<Incoming>, TransportError> {
-        if let Some(Incoming::Hot(f)) = &msg {
+    fn incoming(&mut self, msg: Option<Received>) -> Result<Option<Received>, TransportError> {
+        if let Some(Received {
+            msg: Incoming::Hot(f),
+            ..
+        }) = &msg
+        {
             match WorldToAgent::decode(f) {
                 Ok(WorldToAgent::Look {
                     module,
@@ -442,13 +446,13 @@ impl<T: Transport> Transport for FaultyTransport<T> {
         self.inner.send_ctrl(to, bytes)
     }
 
-    fn try_recv(&mut self) -> Result<Option<Incoming>, TransportError> {
+    fn try_recv(&mut self) -> Result<Option<Received>, TransportError> {
         self.alive()?;
         let m = self.inner.try_recv()?;
         self.incoming(m)
     }
 
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError> {
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Received>, TransportError> {
         self.alive()?;
         // A killed thread must notice within a few ms even while it waits.
         let slice = match self.host {
@@ -457,10 +461,6 @@ impl<T: Transport> Transport for FaultyTransport<T> {
         };
         let m = self.inner.recv(slice)?;
         self.incoming(m)
-    }
-
-    fn last_sender(&self) -> Option<Peer> {
-        self.inner.last_sender()
     }
 
     fn wait_connected(&mut self, to: Peer, timeout: Duration) -> Result<bool, TransportError> {

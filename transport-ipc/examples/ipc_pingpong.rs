@@ -57,8 +57,8 @@ fn recv_sliced(
 ) -> Result<Option<Incoming>, Error> {
     let start = Instant::now();
     loop {
-        if let Some(m) = t.recv(slice)? {
-            return Ok(Some(m));
+        if let Some(r) = t.recv(slice)? {
+            return Ok(Some(r.msg));
         }
         if start.elapsed() >= timeout {
             return Ok(None);
@@ -301,7 +301,7 @@ fn idle_line(who: &str, before: Cpu, after: Cpu, wall: Duration) -> String {
 fn parent(layout: &SwarmLayout, rounds: u32, idle: Duration, placed: &Placed) -> Result<(), Error> {
     let mut world: IpcTransport = IpcTransport::open(layout, Peer::World, &IpcOptions::default())?;
     let mut child = spawn_child(layout, "transport", 0, placed)?;
-    match world.recv(Duration::from_secs(30))? {
+    match world.recv(Duration::from_secs(30))?.map(|r| r.msg) {
         Some(Incoming::Ctrl(b)) if b == b"ready" => {}
         other => return Err(format!("child did not come up: {other:?}").into()),
     }
@@ -329,7 +329,7 @@ fn parent(layout: &SwarmLayout, rounds: u32, idle: Duration, placed: &Placed) ->
     )?;
     let before = cpu_now()?;
     let t0 = Instant::now();
-    let msg = world.recv(idle + TIMEOUT)?;
+    let msg = world.recv(idle + TIMEOUT)?.map(|r| r.msg);
     let wall = t0.elapsed();
     let after = cpu_now()?;
     match msg {
@@ -355,7 +355,7 @@ fn fanout_parent(layout: &SwarmLayout, rounds: u32, k: u32, placed: &Placed) -> 
         children.push(spawn_child(layout, "transport", i, placed)?);
     }
     for _ in 0..k {
-        match world.recv(Duration::from_secs(30))? {
+        match world.recv(Duration::from_secs(30))?.map(|r| r.msg) {
             Some(Incoming::Ctrl(b)) if b == b"ready" => {}
             other => return Err(format!("a child did not come up: {other:?}").into()),
         }

@@ -32,8 +32,8 @@
 //!
 //! Every message carries a [`MsgHeader`] written by the sending endpoint: its
 //! own peer code, flags and a per-pair sequence number. The receiving endpoint
-//! keeps the sender with each queued message and reports it through
-//! [`Transport::last_sender`], so the application can refuse a message in
+//! keeps the sender with each queued message and returns it with the message
+//! ([`Received::from`]), so the application can refuse a message in
 //! another peer's name. The header is written by the sending process into
 //! shared memory it can write: this guards against a process that uses this
 //! crate, not against one that writes the run's shared memory directly.
@@ -127,7 +127,8 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFac
 use crate::service;
 use shared::transport::{
     ctrl_buffer_size, deadline_after, hot_buffer_size, remaining, remaining_at, HotFrame, Incoming,
-    Peer, StateBroadcast, StateObserver, SwarmLayout, Transport, TransportError, STATE_BUFFER_SIZE,
+    Peer, Received, StateBroadcast, StateObserver, SwarmLayout, Transport, TransportError,
+    STATE_BUFFER_SIZE,
 };
 
 /// The thread-safe variant of the iceoryx2 backend (`Send`).
@@ -761,9 +762,7 @@ pub struct IpcTransport<S: Service = service::Ipc> {
     linger: Duration,
     closed: bool,
     /// Delivered messages with the peer their header names as sender.
-    queue: VecDeque<(Peer, Incoming)>,
-    /// Sender of the message the last `recv` / `try_recv` returned.
-    last_sender: Option<Peer>,
+    queue: VecDeque<Received>,
     reorder: Reorder,
     /// A drain's messages before they are ordered and queued (kept for its capacity).
     batch: Vec<(MsgHeader, Incoming)>,
@@ -926,7 +925,6 @@ impl<S: Service> IpcTransport<S> {
             linger: options.linger,
             closed: false,
             queue: VecDeque::new(),
-            last_sender: None,
             reorder: Reorder::new(layout.agents),
             batch: Vec::new(),
             next_termination_check: Instant::now(),
@@ -1194,13 +1192,14 @@ impl<S: Service> IpcTransport<S> {
         self.order_batch(batch);
         let agents = self.layout.agents;
         let (mut probes, mut acks) = (Vec::new(), Vec::new());
-        for (h, m) in batch.drain(..) {
+        for (h, msg) in batch.drain(..) {
             self.reorder
                 .set_expected(agents, h.sender, h.seq.wrapping_add(1));
+            let from = code_peer(h.sender);
             match h.flags {
-                0 => self.queue.push_back((code_peer(h.sender), m)),
-                FLAG_HOT => match m {
-                    Incoming::Hot(_) => self.queue.push_back((code_peer(h.sender), m)),
+                0 => self.queue.push_back(Received { from, msg }),
+                FLAG_HOT => match msg {
+                    Incoming::Hot(_) => self.queue.push_back(Received { from, msg }),
                     Incoming::Ctrl(b) => tracing::warn!(
                         len = b.len(),
                         sender = h.sender,
@@ -1330,11 +1329,9 @@ impl<S: Service> IpcTransport<S> {
         }
     }
 
-    /// The next queued message; records its sender for [`Transport::last_sender`].
-    fn pop_queued(&mut self) -> Option<Incoming> {
-        let (from, m) = self.queue.pop_front()?;
-        self.last_sender = Some(from);
-        Some(m)
+    /// The next queued message.
+    fn pop_queued(&mut self) -> Option<Received> {
+        self.queue.pop_front()
     }
 
     /// Consumes pending wake-up events without blocking; says which subscribers they
@@ -1375,8 +1372,7 @@ impl<S: Service> Transport for IpcTransport<S> {
 
     /// Consumes the pending wake-up events, then drains the subscriber whatever the
     /// events named (a poll is no hot path; it finds what a lost notification left).
-    fn try_recv(&mut self) -> Result<Option<Incoming>, TransportError> {
-        self.last_sender = None;
+    fn try_recv(&mut self) -> Result<Option<Received>, TransportError> {
         if let Some(m) = self.pop_queued() {
             return Ok(Some(m));
         }
@@ -1386,8 +1382,7 @@ impl<S: Service> Transport for IpcTransport<S> {
         Ok(self.pop_queued())
     }
 
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError> {
-        self.last_sender = None;
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Received>, TransportError> {
         // Messages queued by an earlier drain first.
         if let Some(m) = self.pop_queued() {
             return Ok(Some(m));
@@ -1455,10 +1450,6 @@ impl<S: Service> Transport for IpcTransport<S> {
                 Err(e) => return Err(wait_err(e)),
             }
         }
-    }
-
-    fn last_sender(&self) -> Option<Peer> {
-        self.last_sender
     }
 
     /// Polls the peer's services' dynamic configs (subscribers and listener
@@ -2043,7 +2034,7 @@ mod tests {
         let mut agent = open(&l, Peer::Agent(0));
         agent.send_ctrl(Peer::World, b"hi").unwrap();
         assert_eq!(
-            world.recv(Duration::from_secs(1)).unwrap(),
+            world.recv(Duration::from_secs(1)).unwrap().map(|r| r.msg),
             Some(Incoming::Ctrl(b"hi".to_vec()))
         );
     }
@@ -2058,14 +2049,14 @@ mod tests {
             IpcTransport::open(&l, Peer::World, &IpcOptions::default()).unwrap();
         let mut agent = open(&l, Peer::Agent(0));
         let t = std::thread::spawn(move || {
-            let m = world.recv(Duration::from_secs(5)).unwrap();
+            let m = world.recv(Duration::from_secs(5)).unwrap().map(|r| r.msg);
             world.send_hot(Peer::Agent(0), &frame(2)).unwrap();
             m
         });
         agent.send_hot(Peer::World, &frame(1)).unwrap();
         assert_eq!(t.join().unwrap(), Some(Incoming::Hot(frame(1))));
         assert_eq!(
-            agent.recv(Duration::from_secs(5)).unwrap(),
+            agent.recv(Duration::from_secs(5)).unwrap().map(|r| r.msg),
             Some(Incoming::Hot(frame(2)))
         );
     }
@@ -2085,11 +2076,11 @@ mod tests {
                 agent.send_hot(Peer::World, &frame(9)).unwrap();
             });
             assert_eq!(
-                world.recv(Duration::from_secs(5)).unwrap(),
+                world.recv(Duration::from_secs(5)).unwrap().map(|r| r.msg),
                 Some(Incoming::Ctrl(b"last words".to_vec()))
             );
             assert_eq!(
-                world.recv(Duration::from_secs(5)).unwrap(),
+                world.recv(Duration::from_secs(5)).unwrap().map(|r| r.msg),
                 Some(Incoming::Hot(frame(9)))
             );
             t.join().unwrap();
@@ -2137,7 +2128,7 @@ mod tests {
         let mut world_a = open(&a, Peer::World);
         agent_a.send_hot(Peer::World, &frame(2)).unwrap();
         assert_eq!(
-            world_a.recv(Duration::from_secs(1)).unwrap(),
+            world_a.recv(Duration::from_secs(1)).unwrap().map(|r| r.msg),
             Some(Incoming::Hot(frame(2)))
         );
         assert_eq!(world_b.recv(Duration::from_millis(50)).unwrap(), None);
@@ -2275,7 +2266,7 @@ mod tests {
                 agent.send_ctrl(to, &i.to_le_bytes()).unwrap();
             }
             // wait for the world's go, answer with a hot frame
-            match agent.recv(Duration::from_secs(30)).unwrap() {
+            match agent.recv(Duration::from_secs(30)).unwrap().map(|r| r.msg) {
                 Some(Incoming::Ctrl(b)) if b == b"go" => {}
                 other => panic!("agent {i}: {other:?}"),
             }
@@ -2372,7 +2363,7 @@ mod tests {
             let mut c = open(&lc, Peer::Coordinator);
             let mut seen = std::collections::BTreeSet::new();
             while seen.len() < N as usize {
-                match c.recv(Duration::from_secs(30)).unwrap() {
+                match c.recv(Duration::from_secs(30)).unwrap().map(|r| r.msg) {
                     Some(Incoming::Ctrl(b)) => {
                         seen.insert(u32::from_le_bytes(b[..4].try_into().unwrap()))
                     }
@@ -2384,7 +2375,7 @@ mod tests {
         let mut world = open(&l, Peer::World);
         let mut ups = 0;
         while ups < N {
-            match world.recv(Duration::from_secs(30)).unwrap() {
+            match world.recv(Duration::from_secs(30)).unwrap().map(|r| r.msg) {
                 Some(Incoming::Ctrl(_)) => ups += 1,
                 other => panic!("world: {other:?}"),
             }
@@ -2394,7 +2385,7 @@ mod tests {
         }
         let mut modules = std::collections::BTreeSet::new();
         while modules.len() < N as usize {
-            match world.recv(Duration::from_secs(30)).unwrap() {
+            match world.recv(Duration::from_secs(30)).unwrap().map(|r| r.msg) {
                 Some(Incoming::Hot(f)) => modules.insert(f.module),
                 other => panic!("world: {other:?}"),
             };
@@ -2424,19 +2415,19 @@ mod tests {
         // HandleTerminationRequests: recv reports the request, the child exits cleanly
         let mut child = spawn_child(&l, "handle-signals");
         assert_eq!(
-            world.recv(Duration::from_secs(30)).unwrap(),
+            world.recv(Duration::from_secs(30)).unwrap().map(|r| r.msg),
             Some(Incoming::Ctrl(b"up".to_vec()))
         );
         send_signal(&child, "-TERM");
         assert_eq!(
-            world.recv(Duration::from_secs(10)).unwrap(),
+            world.recv(Duration::from_secs(10)).unwrap().map(|r| r.msg),
             Some(Incoming::Ctrl(b"terminated".to_vec()))
         );
         assert!(child.wait().unwrap().success());
         // Disabled (default): SIGTERM terminates the process as usual
         let mut child = spawn_child(&l, "default");
         assert_eq!(
-            world.recv(Duration::from_secs(30)).unwrap(),
+            world.recv(Duration::from_secs(30)).unwrap().map(|r| r.msg),
             Some(Incoming::Ctrl(b"up".to_vec()))
         );
         send_signal(&child, "-TERM");
@@ -2452,7 +2443,7 @@ mod tests {
         let _cleanup_l = Cleanup(l.clone());
         let mut world = open(&l, Peer::World);
         let mut child = spawn_child(&l, "default");
-        let hello = world.recv(Duration::from_secs(30)).unwrap();
+        let hello = world.recv(Duration::from_secs(30)).unwrap().map(|r| r.msg);
         assert_eq!(hello, Some(Incoming::Ctrl(b"up".to_vec())));
         assert!(world.peer_alive(Peer::Agent(0)).unwrap());
         world.send_hot(Peer::Agent(0), &frame(1)).unwrap();

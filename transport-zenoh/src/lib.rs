@@ -201,7 +201,13 @@ mod tests {
     #[test]
     fn a_newer_endpoint_supersedes_the_older() {
         use shared::transport::contract::Fabric;
-        use shared::transport::Incoming;
+        use shared::transport::{Incoming, Received};
+        let ctrl = |from: Peer, bytes: &[u8]| {
+            Some(Received {
+                from,
+                msg: Incoming::Ctrl(bytes.to_vec()),
+            })
+        };
         for routes in [Routes::Star, Routes::Mesh] {
             let run = shared::transport::unique_run_id("z-epoch");
             let layout = SwarmLayout::new(run, 2, 1024).with_routes(routes);
@@ -210,13 +216,12 @@ mod tests {
             let mut old = f.open(Peer::Agent(1)).expect("old agent");
             old.send_ctrl(Peer::World, b"old").expect("send");
             let got = world.recv(Duration::from_secs(5)).expect("recv");
-            assert_eq!(got, Some(Incoming::Ctrl(b"old".to_vec())));
+            assert_eq!(got, ctrl(Peer::Agent(1), b"old"));
             let mut new = f.open(Peer::Agent(1)).expect("new agent");
             assert!(new.epoch() > old.epoch());
             new.send_ctrl(Peer::World, b"new").expect("send");
             let got = world.recv(Duration::from_secs(5)).expect("recv");
-            assert_eq!(got, Some(Incoming::Ctrl(b"new".to_vec())));
-            assert_eq!(world.last_sender(), Some(Peer::Agent(1)));
+            assert_eq!(got, ctrl(Peer::Agent(1), b"new"));
             // What the old endpoint still puts (its link healed) is refused.
             let before = world.refused();
             old.put(Peer::World, wire::Kind::Ctrl, world.epoch(), b"late")
@@ -230,7 +235,7 @@ mod tests {
             // The world sends to the new endpoint only.
             world.send_ctrl(Peer::Agent(1), b"to new").expect("send");
             let got = new.recv(Duration::from_secs(5)).expect("recv");
-            assert_eq!(got, Some(Incoming::Ctrl(b"to new".to_vec())));
+            assert_eq!(got, ctrl(Peer::World, b"to new"));
             if routes == Routes::Mesh {
                 let t0 = std::time::Instant::now();
                 let err = loop {

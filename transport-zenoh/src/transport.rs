@@ -8,7 +8,7 @@ use crate::session::{epoch_now, lock, open_err, open_session, ZenohOptions, NO_S
 use crate::wire::{self, Header, Kind};
 use shared::transport::{ctrl_buffer_size, hot_buffer_size};
 use shared::transport::{
-    HotFrame, Incoming, Peer, StateBroadcast, SwarmLayout, Transport, TransportError,
+    HotFrame, Incoming, Peer, Received, StateBroadcast, SwarmLayout, Transport, TransportError,
 };
 use std::collections::{HashMap, VecDeque};
 use std::sync::{Arc, Condvar, Mutex};
@@ -217,7 +217,6 @@ pub struct ZenohTransport {
     session: Session,
     publishers: HashMap<Peer, Outbox>,
     seq: HashMap<Peer, u64>,
-    last_sender: Option<Peer>,
     /// The world's newest state (its queryable answers late observers with it).
     last_state: Arc<Mutex<Option<Vec<u8>>>>,
     state_pub: Option<Publisher<'static>>,
@@ -331,7 +330,6 @@ impl ZenohTransport {
             session,
             publishers: HashMap::new(),
             seq: HashMap::new(),
-            last_sender: None,
             last_state,
             state_pub,
             token: Some(token),
@@ -597,15 +595,17 @@ impl ZenohTransport {
         }
     }
 
-    fn take(&mut self, q: Option<Queued>) -> Option<Incoming> {
+    fn take(&mut self, q: Option<Queued>) -> Option<Received> {
         let q = q?;
         let kind = match q.msg {
             Incoming::Hot(_) => Kind::Hot,
             Incoming::Ctrl(_) => Kind::Ctrl,
         };
         self.took(q.from, q.epoch, kind);
-        self.last_sender = Some(q.from);
-        Some(q.msg)
+        Some(Received {
+            from: q.from,
+            msg: q.msg,
+        })
     }
 }
 
@@ -650,15 +650,13 @@ impl Transport for ZenohTransport {
         self.deliver(to, Kind::Ctrl, bytes)
     }
 
-    fn try_recv(&mut self) -> Result<Option<Incoming>, TransportError> {
-        self.last_sender = None;
+    fn try_recv(&mut self) -> Result<Option<Received>, TransportError> {
         self.shared.check_superseded()?;
         let q = lock(&self.shared.inbox).queue.pop_front();
         Ok(self.take(q))
     }
 
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError> {
-        self.last_sender = None;
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Received>, TransportError> {
         let deadline = Instant::now().checked_add(timeout);
         let shared = self.shared.clone();
         let mut inbox = lock(&shared.inbox);
@@ -684,10 +682,6 @@ impl Transport for ZenohTransport {
         };
         drop(inbox);
         Ok(self.take(q))
-    }
-
-    fn last_sender(&self) -> Option<Peer> {
-        self.last_sender
     }
 
     fn wait_connected(&mut self, to: Peer, timeout: Duration) -> Result<bool, TransportError> {

@@ -66,10 +66,13 @@ impl<T: Transport> Agent<T> {
         self.pump_agreement()
     }
 
-    /// A control message from another agent (only agreement messages are taken from
-    /// agents; their sender must be the module they speak for).
-    pub(super) fn on_agent_message(&mut self, bytes: &[u8]) -> Result<(), AgentError> {
-        let sender = self.t.last_sender();
+    /// A control message from another agent, `sender` (only agreement messages are taken
+    /// from agents; their sender must be the module they speak for).
+    pub(super) fn on_agent_message(
+        &mut self,
+        sender: Peer,
+        bytes: &[u8],
+    ) -> Result<(), AgentError> {
         let AgentToAgent::Agree(m) = match decode::<AgentToAgent>(Direction::AgentToAgent, bytes) {
             Ok(m) => m,
             Err(e) => {
@@ -77,7 +80,7 @@ impl<T: Transport> Agent<T> {
                 return Ok(());
             }
         };
-        if sender != Some(Peer::Agent(m.from)) {
+        if sender != Peer::Agent(m.from) {
             tracing::warn!(
                 module = self.me,
                 ?sender,
@@ -195,11 +198,10 @@ impl<T: Transport> Agent<T> {
     }
 
     /// Keeps an agreement message that came mid-episode (a neighbour that finished its
-    /// asynchronous episode first) for the session to come.
-    pub(super) fn keep_agent_message(&mut self, bytes: &[u8]) {
-        let sender = self.t.last_sender();
+    /// asynchronous episode first) for the session to come (`sender`: who sent it).
+    pub(super) fn keep_agent_message(&mut self, sender: Peer, bytes: &[u8]) {
         match decode::<AgentToAgent>(Direction::AgentToAgent, bytes) {
-            Ok(AgentToAgent::Agree(m)) if sender == Some(Peer::Agent(m.from)) => {
+            Ok(AgentToAgent::Agree(m)) if sender == Peer::Agent(m.from) => {
                 self.agreement.early.push(m)
             }
             _ => tracing::warn!(

@@ -7,7 +7,7 @@ use shared::messages::agent_to_world::AgentToWorld;
 use shared::messages::coordinator_to_agent::CoordinatorToAgent;
 use shared::messages::world_to_agent::WorldToAgent;
 use shared::messages::{decode, Direction};
-use shared::transport::{Incoming, Peer, Transport};
+use shared::transport::{Incoming, Peer, Received, Transport};
 use std::time::{Duration, Instant};
 
 /// How long the module's clock waits before its next action: the period (ms) stretched
@@ -107,9 +107,9 @@ impl<T: Transport> Agent<T> {
         // `None`: a wait past what the clock can represent, until the run ends.
         let until = Instant::now().checked_add(how_long);
         loop {
-            while let Some(msg) = self.t.try_recv()? {
+            while let Some(Received { from, msg }) = self.t.try_recv()? {
                 match msg {
-                    Incoming::Ctrl(bytes) => self.control_mid_episode(&bytes)?,
+                    Incoming::Ctrl(bytes) => self.control_mid_episode(from, &bytes)?,
                     Incoming::Hot(f) => {
                         tracing::warn!(
                             module = self.me,
@@ -133,12 +133,12 @@ impl<T: Transport> Agent<T> {
     /// `Shutdown` stops the agent, and anything else (the episode's `EpisodeEnd`, which can
     /// overtake the world's last `ActResult`: no order holds between two senders) is kept
     /// for when the episode is over (`Agent::deferred`).
-    fn control_mid_episode(&mut self, bytes: &[u8]) -> Result<(), AgentError> {
+    fn control_mid_episode(&mut self, from: Peer, bytes: &[u8]) -> Result<(), AgentError> {
         if shared::messages::direction_of(bytes) == Some(Direction::AgentToAgent as u8) {
-            self.keep_agent_message(bytes);
+            self.keep_agent_message(from, bytes);
             return Ok(());
         }
-        if matches!(self.t.last_sender(), Some(Peer::Agent(_))) {
+        if matches!(from, Peer::Agent(_)) {
             tracing::warn!(
                 module = self.me,
                 "an agent's message for the coordinator's direction; ignored"
@@ -162,13 +162,19 @@ impl<T: Transport> Agent<T> {
         let started = Instant::now();
         loop {
             match self.t.recv(Duration::from_millis(250))? {
-                Some(Incoming::Hot(f)) => match WorldToAgent::decode(&f) {
+                Some(Received {
+                    msg: Incoming::Hot(f),
+                    ..
+                }) => match WorldToAgent::decode(&f) {
                     Ok(m) => return Ok(m),
                     Err(e) => {
                         tracing::warn!(module = self.me, error = %e, "undecodable frame; ignored")
                     }
                 },
-                Some(Incoming::Ctrl(bytes)) => self.control_mid_episode(&bytes)?,
+                Some(Received {
+                    from,
+                    msg: Incoming::Ctrl(bytes),
+                }) => self.control_mid_episode(from, &bytes)?,
                 None => {
                     // A watched agent leaves the world-server to the coordinator (it stops
                     // the run's processes when the world dies: shared::guard) and looks

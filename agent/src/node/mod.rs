@@ -29,7 +29,7 @@ use shared::messages::world_to_agent::WorldToAgent;
 use shared::messages::{decode, direction_of, encode, DecodeError, Direction};
 use shared::policy_file::PolicyFileError;
 use shared::rng::{self, Pcg64Mcg, Stream};
-use shared::transport::{Incoming, Peer, Transport, TransportError};
+use shared::transport::{Incoming, Peer, Received, Transport, TransportError};
 use std::time::{Duration, Instant};
 
 pub use clock::clock_wait;
@@ -166,7 +166,7 @@ impl<T: Transport> Agent<T> {
             } else {
                 Duration::from_millis(500)
             };
-            let Some(msg) = self.t.recv(wait)? else {
+            let Some(Received { from, msg }) = self.t.recv(wait)? else {
                 self.agreement_idle()?;
                 // Orphan guard. A coordinator that is this process's parent is gone when
                 // the parent id changes, which one system call tells; such an agent asks
@@ -211,9 +211,9 @@ impl<T: Transport> Agent<T> {
                 Incoming::Ctrl(bytes)
                     if direction_of(&bytes) == Some(Direction::AgentToAgent as u8) =>
                 {
-                    self.on_agent_message(&bytes)?
+                    self.on_agent_message(from, &bytes)?
                 }
-                Incoming::Ctrl(_) if matches!(self.t.last_sender(), Some(Peer::Agent(_))) => {
+                Incoming::Ctrl(_) if matches!(from, Peer::Agent(_)) => {
                     tracing::warn!(
                         module = self.me,
                         "an agent's message for the coordinator's direction; ignored"

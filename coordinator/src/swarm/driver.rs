@@ -227,7 +227,7 @@ mod tests {
 
     /// The next control message of endpoint `a` (within a second), decoded.
     fn next_ctrl<M: serde::de::DeserializeOwned>(a: &mut impl Transport, dir: Direction) -> M {
-        match a.recv(Duration::from_secs(1)).expect("recv") {
+        match a.recv(Duration::from_secs(1)).expect("recv").map(|r| r.msg) {
             Some(Incoming::Ctrl(b)) => decode::<M>(dir, &b).expect("decodes"),
             other => panic!("{}: {other:?}", a.me()),
         }

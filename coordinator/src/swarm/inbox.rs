@@ -9,7 +9,7 @@ use shared::messages::agent_to_coordinator::AgentToCoordinator;
 use shared::messages::coordinator_to_agent::CoordinatorToAgent;
 use shared::messages::world_to_coordinator::WorldToCoordinator;
 use shared::messages::{decode, direction_of, encode, DecodeError, Direction};
-use shared::transport::{Incoming, Peer, Transport};
+use shared::transport::{Incoming, Peer, Received, Transport};
 use std::time::{Duration, Instant};
 
 /// A message from upstream (the world or an agent), or the news that an agent died.
@@ -124,7 +124,7 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
 
     /// One message just received: an upstream message to act on, or nothing (a
     /// heartbeat's answer, or something refused).
-    fn take(&mut self, msg: Incoming) -> Result<Option<Up>> {
+    fn take(&mut self, Received { from, msg }: Received) -> Result<Option<Up>> {
         let bytes = match msg {
             Incoming::Ctrl(bytes) => bytes,
             Incoming::Hot(f) => {
@@ -139,16 +139,15 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
         };
         // Bound to the sending transport: the world speaks for itself, an agent for its
         // own module only.
-        let sender = self.t.last_sender();
         let genuine = match &up {
-            Ok(Up::World(_)) => sender == Some(Peer::World),
-            Ok(Up::Agent(m)) => sender == Some(Peer::Agent(m.module())),
+            Ok(Up::World(_)) => from == Peer::World,
+            Ok(Up::Agent(m)) => from == Peer::Agent(m.module()),
             _ => true,
         };
         if !genuine {
             self.refused += 1;
             tracing::warn!(
-                ?sender,
+                sender = %from,
                 what = up.as_ref().map(Up::describe).unwrap_or_default(),
                 "control message in another process's name refused"
             );

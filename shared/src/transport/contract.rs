@@ -13,8 +13,8 @@ use std::time::{Duration, Instant};
 
 use super::STATE_BUFFER_SIZE;
 use super::{
-    HotFrame, Incoming, Peer, Routes, StateBroadcast, StateObserver, SwarmLayout, Transport,
-    TransportError,
+    HotFrame, Incoming, Peer, Received, Routes, StateBroadcast, StateObserver, SwarmLayout,
+    Transport, TransportError,
 };
 
 /// A backend under test: a swarm of one layout whose endpoints the tests open (possibly
@@ -107,11 +107,16 @@ fn open<F: Fabric>(f: &F, me: Peer) -> F::T {
         .unwrap_or_else(|e| panic!("opening {me}'s endpoint: {e}"))
 }
 
-/// The next message within [`WAIT`], or a panic.
-fn next<T: Transport>(t: &mut T) -> Incoming {
+/// The next message and its sender within [`WAIT`], or a panic.
+fn received<T: Transport>(t: &mut T) -> Received {
     t.recv(WAIT)
         .expect("recv")
         .unwrap_or_else(|| panic!("{} got nothing within {WAIT:?}", t.me()))
+}
+
+/// The next message within [`WAIT`], or a panic.
+fn next<T: Transport>(t: &mut T) -> Incoming {
+    received(t).msg
 }
 
 /// Hot frames and control messages both ways, arriving whole; the size limit and the
@@ -181,7 +186,8 @@ pub fn order_per_sender_across_kinds<F: Fabric>(run_id: fn(&str) -> String) {
         coord.send_hot(Peer::World, &frame(1000 + i)).expect("send");
     }
     let (mut from_agent, mut from_coord) = (Vec::new(), 0);
-    while let Some(m) = world.recv(Duration::from_millis(200)).expect("recv") {
+    while let Some(r) = world.recv(Duration::from_millis(200)).expect("recv") {
+        let m = r.msg;
         match &m {
             Incoming::Hot(f) if f.step >= 1000 => {
                 assert_eq!(f.step, 1000 + from_coord);
@@ -195,14 +201,13 @@ pub fn order_per_sender_across_kinds<F: Fabric>(run_id: fn(&str) -> String) {
 }
 
 /// The receiver learns the sender of every message from the sending endpoint, whatever
-/// the payload claims; `last_sender` is `None` after a receive that returned nothing.
+/// the payload claims.
 pub fn reports_the_sender<F: Fabric>(run_id: fn(&str) -> String) {
     let (f, _g, _l) = swarm::<F>(run_id, "contract-sender", 3, 256);
     let mut world = open(&f, Peer::World);
     let mut coord = open(&f, Peer::Coordinator);
     let mut a0 = open(&f, Peer::Agent(0));
     let mut a2 = open(&f, Peer::Agent(2));
-    assert_eq!(world.last_sender(), None);
     let forged = HotFrame {
         module: 0,
         ..frame(1)
@@ -212,10 +217,9 @@ pub fn reports_the_sender<F: Fabric>(run_id: fn(&str) -> String) {
     coord.send_ctrl(Peer::World, b"c").expect("send");
     a2.send_ctrl(Peer::World, b"x").expect("send");
     let mut got = Vec::new();
-    while let Some(m) = world.recv(Duration::from_millis(200)).expect("recv") {
-        got.push((world.last_sender().expect("a sender"), m));
+    while let Some(r) = world.recv(Duration::from_millis(200)).expect("recv") {
+        got.push((r.from, r.msg));
     }
-    assert_eq!(world.last_sender(), None, "the last recv returned nothing");
     let of = |p: Peer| -> Vec<Incoming> {
         got.iter()
             .filter(|(s, _)| *s == p)
@@ -237,10 +241,14 @@ pub fn reports_the_sender<F: Fabric>(run_id: fn(&str) -> String) {
         assert!(Instant::now() < deadline, "nothing arrived");
         std::thread::sleep(Duration::from_millis(1));
     };
-    assert_eq!(m, Incoming::Hot(frame(3)));
-    assert_eq!(a0.last_sender(), Some(Peer::World));
+    assert_eq!(
+        m,
+        Received {
+            from: Peer::World,
+            msg: Incoming::Hot(frame(3))
+        }
+    );
     assert_eq!(a0.try_recv().expect("try_recv"), None);
-    assert_eq!(a0.last_sender(), None);
 }
 
 /// A thousand round trips between two threads, each endpoint on its own thread.
@@ -417,8 +425,8 @@ pub fn full_inbox<F: Fabric>(run_id: fn(&str) -> String, polled: bool) {
     } else {
         Duration::from_millis(300)
     };
-    while let Some(m) = world.recv(patience).expect("recv") {
-        got.push(m);
+    while let Some(r) = world.recv(patience).expect("recv") {
+        got.push(r.msg);
     }
     assert_eq!(got.len(), room + usize::from(!F::SHARED_ROOM));
     assert_eq!(
@@ -515,15 +523,15 @@ pub fn mesh_routes_let_agents_talk<F: Fabric>(run_id: fn(&str) -> String) {
     a[1].send_hot(Peer::Agent(2), &frame(1)).expect("send");
     let mut got = Vec::new();
     for _ in 0..2 {
-        let m = next(&mut a[2]);
-        got.push((a[2].last_sender(), m));
+        let r = received(&mut a[2]);
+        got.push((r.from, r.msg));
     }
     got.sort_by_key(|(s, _)| *s);
     assert_eq!(
         got,
         vec![
-            (Some(Peer::Agent(0)), Incoming::Ctrl(b"from 0".to_vec())),
-            (Some(Peer::Agent(1)), Incoming::Hot(frame(1))),
+            (Peer::Agent(0), Incoming::Ctrl(b"from 0".to_vec())),
+            (Peer::Agent(1), Incoming::Hot(frame(1))),
         ]
     );
     assert!(matches!(

@@ -10,7 +10,7 @@
 //! [`TransportError::ReceiverFull`]), `NotConnected` / `PeerGone` when the
 //! receiver has no live endpoint, a lossy state broadcast that keeps the
 //! newest snapshot for late observers, and the sender of every message
-//! ([`Transport::last_sender`]: the peer whose endpoint sent it).
+//! ([`Received::from`]: the peer whose endpoint sent it).
 
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, Weak};
@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 
 use super::{ctrl_buffer_size, hot_buffer_size, STATE_BUFFER_SIZE};
 use super::{
-    deadline_after, remaining, HotFrame, Incoming, Peer, StateBroadcast, StateObserver,
+    deadline_after, remaining, HotFrame, Incoming, Peer, Received, StateBroadcast, StateObserver,
     SwarmLayout, Transport, TransportError,
 };
 
@@ -31,7 +31,7 @@ struct MailboxState {
     hot: HashMap<Peer, usize>,
     ctrl: HashMap<Peer, usize>,
     /// Messages with their sender.
-    queue: VecDeque<(Peer, Incoming)>,
+    queue: VecDeque<Received>,
     open: bool,
 }
 
@@ -147,7 +147,6 @@ impl MemoryHub {
             hub: self.clone(),
             me,
             delivered: HashSet::new(),
-            last_sender: None,
         })
     }
 
@@ -170,8 +169,6 @@ pub struct MemoryTransport {
     hub: MemoryHub,
     me: Peer,
     delivered: HashSet<Peer>,
-    /// Sender of the message the last `recv` / `try_recv` returned.
-    last_sender: Option<Peer>,
 }
 
 impl MemoryTransport {
@@ -219,23 +216,23 @@ impl MemoryTransport {
         }
         let queued = if is_hot { &mut st.hot } else { &mut st.ctrl };
         *queued.entry(self.me).or_insert(0) += 1;
-        st.queue.push_back((self.me, msg));
+        st.queue.push_back(Received { from: self.me, msg });
         drop(st);
         mb.arrived.notify_one();
         self.delivered.insert(to);
         Ok(())
     }
 
-    fn pop(st: &mut MailboxState) -> Option<(Peer, Incoming)> {
-        let (from, m) = st.queue.pop_front()?;
-        let queued = match m {
+    fn pop(st: &mut MailboxState) -> Option<Received> {
+        let r = st.queue.pop_front()?;
+        let queued = match r.msg {
             Incoming::Hot(_) => &mut st.hot,
             Incoming::Ctrl(_) => &mut st.ctrl,
         };
-        if let Some(n) = queued.get_mut(&from) {
+        if let Some(n) = queued.get_mut(&r.from) {
             *n -= 1;
         }
-        Some((from, m))
+        Some(r)
     }
 }
 
@@ -259,22 +256,18 @@ impl Transport for MemoryTransport {
         self.deliver(to, Incoming::Ctrl(bytes.to_vec()))
     }
 
-    fn try_recv(&mut self) -> Result<Option<Incoming>, TransportError> {
-        self.last_sender = None;
+    fn try_recv(&mut self) -> Result<Option<Received>, TransportError> {
         let mb = self.mailbox(self.me)?;
         let mut st = lock(&mb.state);
-        let m = Self::pop(&mut st);
+        let r = Self::pop(&mut st);
         drop(st);
-        let Some((from, m)) = m else {
-            return Ok(None);
-        };
-        mb.taken.notify_all();
-        self.last_sender = Some(from);
-        Ok(Some(m))
+        if r.is_some() {
+            mb.taken.notify_all();
+        }
+        Ok(r)
     }
 
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError> {
-        self.last_sender = None;
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Received>, TransportError> {
         let me = self.me;
         let mb = self
             .hub
@@ -285,11 +278,10 @@ impl Transport for MemoryTransport {
         let deadline = deadline_after(timeout);
         let mut st = lock(&mb.state);
         loop {
-            if let Some((from, m)) = Self::pop(&mut st) {
+            if let Some(r) = Self::pop(&mut st) {
                 drop(st);
                 mb.taken.notify_all();
-                self.last_sender = Some(from);
-                return Ok(Some(m));
+                return Ok(Some(r));
             }
             let left = remaining(deadline);
             if left.is_zero() {
@@ -301,10 +293,6 @@ impl Transport for MemoryTransport {
                 .unwrap_or_else(|p| p.into_inner())
                 .0;
         }
-    }
-
-    fn last_sender(&self) -> Option<Peer> {
-        self.last_sender
     }
 
     fn wait_connected(&mut self, to: Peer, timeout: Duration) -> Result<bool, TransportError> {

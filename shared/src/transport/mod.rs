@@ -152,6 +152,22 @@ pub enum Incoming {
     Ctrl(Vec<u8>),
 }
 
+/// What [`Transport::recv`] and [`Transport::try_recv`] return: a message and its sender.
+///
+/// The sender is the peer the *sending transport* was opened as (the ipc and Zenoh
+/// backends write it into every message's header, the memory backend keeps it beside the
+/// message), not something the application puts in its payload: a process using this
+/// crate cannot send in another peer's name, so a receiver refuses a message in another's
+/// name by comparing the name its payload claims with `from`. It is not bound to the OS
+/// process: a hostile process writing the run's shared memory directly could still forge
+/// it. Application messages only (a backend's own traffic never reaches the caller).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Received {
+    /// Who sent the message.
+    pub from: Peer,
+    pub msg: Incoming,
+}
+
 /// How a swarm is laid out: enough for every process to open the same services.
 ///
 /// Every process of a run must use an identical layout (all service limits are
@@ -355,22 +371,11 @@ pub trait Transport {
     fn me(&self) -> Peer;
     fn send_hot(&mut self, to: Peer, frame: &HotFrame) -> Result<(), TransportError>;
     fn send_ctrl(&mut self, to: Peer, bytes: &[u8]) -> Result<(), TransportError>;
-    /// Non-blocking: the next message already delivered, if any.
-    fn try_recv(&mut self) -> Result<Option<Incoming>, TransportError>;
+    /// Non-blocking: the next message already delivered (with its sender), if any.
+    fn try_recv(&mut self) -> Result<Option<Received>, TransportError>;
     /// Blocks without spinning until a message arrives or the timeout passes;
     /// `Ok(None)` on timeout.
-    fn recv(&mut self, timeout: Duration) -> Result<Option<Incoming>, TransportError>;
-    /// The sender of the message the last [`Transport::recv`] or
-    /// [`Transport::try_recv`] returned; `None` if that call returned nothing
-    /// (or before the first). Application messages only.
-    ///
-    /// The sender is the peer the *sending transport* was opened as (the ipc
-    /// backend writes it into every message's header, the memory backend keeps
-    /// it beside the message), not something the application puts in its
-    /// payload: a process using this crate cannot send in another peer's name.
-    /// It is not bound to the OS process: a hostile process writing the run's
-    /// shared memory directly could still forge it.
-    fn last_sender(&self) -> Option<Peer>;
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Received>, TransportError>;
     /// Waits (polling every few ms, at most `timeout`) until `to` has opened
     /// its endpoint; `Ok(false)` on timeout. For start-up: a send to a peer
     /// that has not opened yet fails with [`TransportError::NotConnected`].

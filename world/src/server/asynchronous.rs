@@ -5,7 +5,7 @@
 use super::{World, WorldError};
 use shared::messages::agent_to_world::AgentToWorld;
 use shared::messages::world_to_agent::WorldToAgent;
-use shared::transport::{Incoming, StateBroadcast, Transport};
+use shared::transport::{Incoming, Received, StateBroadcast, Transport};
 use std::time::{Duration, Instant};
 
 impl<T: Transport + StateBroadcast> World<T> {
@@ -56,12 +56,12 @@ impl<T: Transport + StateBroadcast> World<T> {
                 last_sweep = Instant::now();
                 self.sweep_silent(episode, patience, &last_seen)?;
             }
-            let Some(msg) = msg else {
+            let Some(Received { from, msg }) = msg else {
                 continue;
             };
             let f = match msg {
                 Incoming::Hot(f) => f,
-                Incoming::Ctrl(_) if !self.sent_by_the_coordinator() => continue,
+                Incoming::Ctrl(_) if !self.sent_by_the_coordinator(from) => continue,
                 Incoming::Ctrl(bytes) => {
                     if let Some(module) = self.control_mid_episode(&bytes)? {
                         let taken = self.core.taken(module);
@@ -77,7 +77,7 @@ impl<T: Transport + StateBroadcast> World<T> {
                     continue;
                 }
             };
-            if !self.sent_by_its_module(&f) {
+            if !self.sent_by_its_module(from, &f) {
                 continue;
             }
             let req = match AgentToWorld::decode(&f, self.cfg.actions.count()) {

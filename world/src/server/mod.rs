@@ -47,7 +47,7 @@ use shared::messages::coordinator_to_world::CoordinatorToWorld;
 use shared::messages::world_to_agent::WorldToAgent;
 use shared::messages::world_to_coordinator::{EpisodeDone, WorldToCoordinator};
 use shared::messages::{decode, encode, DecodeError, Direction};
-use shared::transport::{Incoming, Peer, StateBroadcast, Transport, TransportError};
+use shared::transport::{Incoming, Peer, Received, StateBroadcast, Transport, TransportError};
 use std::time::{Duration, Instant};
 
 /// A lattice snapshot as published to observers (bincode): episode, step (rounds done),
@@ -189,7 +189,7 @@ impl<T: Transport + StateBroadcast> World<T> {
         })?;
         let mut last_check = Instant::now();
         loop {
-            let Some(msg) = self.t.recv(Duration::from_millis(500))? else {
+            let Some(Received { from, msg }) = self.t.recv(Duration::from_millis(500))? else {
                 // Between episodes: is the coordinator still there? The parent id tells
                 // at the cost of one system call; the transport's liveness (iceoryx2: a
                 // directory scan) only every 10 s, for a coordinator that is not our
@@ -209,7 +209,7 @@ impl<T: Transport + StateBroadcast> World<T> {
                 continue;
             };
             match msg {
-                Incoming::Ctrl(_) if !self.sent_by_the_coordinator() => {}
+                Incoming::Ctrl(_) if !self.sent_by_the_coordinator(from) => {}
                 Incoming::Ctrl(bytes) => {
                     let order = decode::<CoordinatorToWorld>(Direction::CoordinatorToWorld, &bytes)
                         .map_err(WorldError::BadControl)?;

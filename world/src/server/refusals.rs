@@ -36,18 +36,17 @@ impl<T: Transport + StateBroadcast> World<T> {
         self.refused_now = 0;
     }
 
-    /// Whether hot frame `f` (just received) was sent by the agent of the module it names.
-    /// The transport reports the sender (the peer the sending endpoint was opened as,
-    /// see [`Transport::last_sender`]); a frame in another module's name is refused and
-    /// counted, whatever else it says.
-    pub(super) fn sent_by_its_module(&mut self, f: &HotFrame) -> bool {
-        let sender = self.t.last_sender();
-        if sender == Some(Peer::Agent(f.module)) {
+    /// Whether hot frame `f` (just received from `sender`) was sent by the agent of the
+    /// module it names. The transport reports the sender (the peer the sending endpoint
+    /// was opened as, see [`shared::transport::Received`]); a frame in another module's
+    /// name is refused and counted, whatever else it says.
+    pub(super) fn sent_by_its_module(&mut self, sender: Peer, f: &HotFrame) -> bool {
+        if sender == Peer::Agent(f.module) {
             return true;
         }
         refuse!(
             self,
-            sender = %sender.map_or_else(|| "unknown".to_string(), |p| p.to_string()),
+            sender = %sender,
             module = f.module,
             kind = f.kind,
             episode = f.episode,
@@ -57,18 +56,18 @@ impl<T: Transport + StateBroadcast> World<T> {
         false
     }
 
-    /// Whether the control message just received came from the coordinator. Agents may
-    /// send control messages to the world (the routing allows it) but the world takes
-    /// orders from the coordinator only: anything else is refused and counted (before
-    /// decoding, so an agent's garbage cannot stop the world either).
-    pub(super) fn sent_by_the_coordinator(&mut self) -> bool {
-        let sender = self.t.last_sender();
-        if sender == Some(Peer::Coordinator) {
+    /// Whether the control message just received from `sender` came from the
+    /// coordinator. Agents may send control messages to the world (the routing allows
+    /// it) but the world takes orders from the coordinator only: anything else is
+    /// refused and counted (before decoding, so an agent's garbage cannot stop the world
+    /// either).
+    pub(super) fn sent_by_the_coordinator(&mut self, sender: Peer) -> bool {
+        if sender == Peer::Coordinator {
             return true;
         }
         refuse!(
             self,
-            sender = %sender.map_or_else(|| "unknown".to_string(), |p| p.to_string()),
+            sender = %sender,
             "control message not from the coordinator refused"
         );
         false

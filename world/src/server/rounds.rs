@@ -22,7 +22,7 @@ use shared::config::Learning;
 use shared::messages::agent_to_world::{AgentToWorld, Plan, Table};
 use shared::messages::world_to_agent::WorldToAgent;
 use shared::messages::{decode, direction_of, Direction, NO_TURN, PLAN_ROUNDS, TABLE_ROUNDS};
-use shared::transport::{Incoming, Peer, StateBroadcast, Transport};
+use shared::transport::{Incoming, Peer, Received, StateBroadcast, Transport};
 use std::time::{Duration, Instant};
 
 /// How far ahead a synchronous round is planned (the curve is the same either way).
@@ -356,12 +356,12 @@ impl<T: Transport + StateBroadcast> World<T> {
     /// dropped), or anything else refused and counted.
     fn take_round_message(
         &mut self,
-        msg: Incoming,
+        Received { from, msg }: Received,
         episode: u32,
         awaited: Option<u32>,
     ) -> Result<LookEnd, WorldError> {
         match msg {
-            Incoming::Hot(f) if !self.sent_by_its_module(&f) => {}
+            Incoming::Hot(f) if !self.sent_by_its_module(from, &f) => {}
             Incoming::Hot(f) => match AgentToWorld::decode(&f, self.cfg.actions.count()) {
                 Ok(AgentToWorld::Plan {
                     module,
@@ -385,11 +385,11 @@ impl<T: Transport + StateBroadcast> World<T> {
             Incoming::Ctrl(bytes)
                 if direction_of(&bytes) == Some(Direction::AgentToWorld as u8) =>
             {
-                if self.take_table(&bytes, episode) {
+                if self.take_table(from, &bytes, episode) {
                     return Ok(LookEnd::Answered);
                 }
             }
-            Incoming::Ctrl(_) if !self.sent_by_the_coordinator() => {}
+            Incoming::Ctrl(_) if !self.sent_by_the_coordinator(from) => {}
             Incoming::Ctrl(bytes) => {
                 if let Some(m) = self.control_mid_episode(&bytes)? {
                     if let Some(book) = self.rounds.books.get_mut(m as usize) {
@@ -404,11 +404,10 @@ impl<T: Transport + StateBroadcast> World<T> {
         Ok(LookEnd::Waiting)
     }
 
-    /// An agent's table: taken as the awaited answer if it is one (its sender's, for the
-    /// look awaited, in rounds that allow tables, well formed, planning the looked-at
-    /// view); refused and counted else.
-    fn take_table(&mut self, bytes: &[u8], episode: u32) -> bool {
-        let sender = self.t.last_sender();
+    /// An agent's table (from `sender`): taken as the awaited answer if it is one (its
+    /// sender's, for the look awaited, in rounds that allow tables, well formed, planning
+    /// the looked-at view); refused and counted else.
+    fn take_table(&mut self, sender: Peer, bytes: &[u8], episode: u32) -> bool {
         let t: Table = match decode(Direction::AgentToWorld, bytes) {
             Ok(t) => t,
             Err(e) => {
@@ -426,7 +425,7 @@ impl<T: Transport + StateBroadcast> World<T> {
             return false;
         };
         let rounds = TABLE_ROUNDS.min(self.cfg.steps.saturating_sub(s));
-        let why = if sender != Some(Peer::Agent(t.module)) {
+        let why = if sender != Peer::Agent(t.module) {
             Some("its sender is not that module's agent".to_string())
         } else if (t.module, t.episode, t.from) != (m, episode, s) || self.rounds.answer.is_some() {
             Some("not the answer to the look awaited".to_string())
