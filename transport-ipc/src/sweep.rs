@@ -4,7 +4,7 @@
 //!   with the [`ProcessStamp`] of the process that made it (the coordinator, or a test):
 //!   its pid and its start time in clock ticks since boot (field 22 of `/proc/PID/stat`),
 //!   written `<pid hex>p<start hex>`. The stamp is at most 16 characters, which
-//!   [`run_prefix`](crate::ipc::run_prefix) keeps even when it shortens a long id, so the
+//!   [`run_prefix`](crate::run_prefix) keeps even when it shortens a long id, so the
 //!   run's files tell whose they are; the start time tells a reused pid from the owner.
 //! * **Last one out.** The world-server and the agents, as they leave, remove the run's
 //!   files if no process of the run is alive any more ([`last_one_out`]): after the
@@ -20,7 +20,9 @@
 //!   on the host, so two processes never remove the same run's files at once, and a new
 //!   run under a given id removes a dead one's leftovers before it opens.
 
-use crate::ipc::{self, IpcOptions, NodeLiveness};
+use crate::config::{self, IpcOptions};
+use crate::files;
+use crate::nodes::{self, NodeLiveness};
 use iceoryx2::prelude::SignalHandlingMode;
 use shared::transport::{SwarmLayout, TransportError};
 use std::collections::BTreeMap;
@@ -96,7 +98,7 @@ pub fn leave_orphaned(run_id: &str, parent: &shared::guard::ParentWatch, patienc
 struct SweepLock(#[allow(dead_code)] Option<std::fs::File>);
 
 fn sweep_lock() -> SweepLock {
-    let dir = match ipc::prefix_config("rl-x_", &IpcOptions::default()) {
+    let dir = match config::prefix_config("rl-x_", &IpcOptions::default()) {
         Ok(c) => PathBuf::from(c.global.root_path().to_string()),
         Err(_) => return SweepLock(None),
     };
@@ -132,14 +134,14 @@ fn sweep_lock() -> SweepLock {
 /// included); returns how many paths it deleted, or [`TransportError::RunActive`].
 pub fn remove_if_unused(run_id: &str) -> Result<usize, TransportError> {
     let _lock = sweep_lock();
-    ipc::remove_run_resources(&SwarmLayout::new(run_id, 1, 1))
+    files::remove_run_resources(&SwarmLayout::new(run_id, 1, 1))
 }
 
 /// Whether any node of the run whose files begin with `prefix` is alive (stops at the
 /// first one found).
 fn any_node_alive(prefix: &str) -> Result<bool, TransportError> {
-    let config = ipc::prefix_config(prefix, &IpcOptions::default())?;
-    ipc::any_alive_node::<crate::service::Ipc>(&config, |_| true)
+    let config = config::prefix_config(prefix, &IpcOptions::default())?;
+    nodes::any_alive_node::<crate::service::Ipc>(&config, |_| true)
 }
 
 /// Called by a process of run `run_id` after it closed its endpoint: if it was the
@@ -151,7 +153,7 @@ fn any_node_alive(prefix: &str) -> Result<bool, TransportError> {
 /// (when 71 processes leave at once, most of them stop at the first live node they
 /// find); only the removal takes [`SWEEP_LOCK`], and looks again under it.
 pub fn last_one_out(run_id: &str) -> Result<Option<usize>, TransportError> {
-    if any_node_alive(&ipc::run_prefix(run_id))? {
+    if any_node_alive(&config::run_prefix(run_id))? {
         return Ok(None);
     }
     match remove_if_unused(run_id) {
@@ -176,7 +178,7 @@ pub fn leave(run_id: &str) {
 /// The files of one run found on disk.
 #[derive(Clone, Debug)]
 pub struct RunFiles {
-    /// `rl-<id>_` (see [`run_prefix`](crate::ipc::run_prefix)).
+    /// `rl-<id>_` (see [`run_prefix`](crate::run_prefix)).
     pub prefix: String,
     pub files: Vec<PathBuf>,
     /// The newest modification time among them.
@@ -187,7 +189,7 @@ pub struct RunFiles {
 /// prefix.
 pub fn runs_on_disk() -> Result<Vec<RunFiles>, TransportError> {
     let mut runs: BTreeMap<String, RunFiles> = BTreeMap::new();
-    for dir in ipc::resource_dirs(&SwarmLayout::new("x", 1, 1))? {
+    for dir in files::resource_dirs(&SwarmLayout::new("x", 1, 1))? {
         collect_runs(&dir, &mut runs);
     }
     Ok(runs.into_values().collect())
@@ -234,7 +236,7 @@ pub enum Verdict {
 
 /// Judges `run` (see the module docs): a live node or a live owner keeps it.
 pub fn judge(run: &RunFiles, now: SystemTime) -> Result<Verdict, TransportError> {
-    let nodes = ipc::list_prefix_nodes(&run.prefix)?;
+    let nodes = nodes::list_prefix_nodes(&run.prefix)?;
     let alive: Vec<&str> = nodes
         .iter()
         .filter(|n| n.state == NodeLiveness::Alive)
@@ -312,9 +314,9 @@ pub fn sweep(dry_run: bool) -> Result<Vec<Swept>, TransportError> {
         if !dry_run && matches!(swept.verdict, Verdict::Stale(_)) {
             // iceoryx2's dead-node clean-up deletes most of the files itself: count what
             // is gone, not what the last step deleted.
-            match ipc::remove_prefix_resources(&run.prefix) {
+            match files::remove_prefix_resources(&run.prefix) {
                 Ok(_) => {
-                    let left = ipc::prefix_resources(&run.prefix).map_or(0, |v| v.len());
+                    let left = files::prefix_resources(&run.prefix).map_or(0, |v| v.len());
                     swept.removed = run.files.len().saturating_sub(left);
                 }
                 Err(e) => swept.error = Some(e.to_string()),
@@ -328,8 +330,8 @@ pub fn sweep(dry_run: bool) -> Result<Vec<Swept>, TransportError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ipc::run_prefix;
-    use crate::IpcTransport;
+    use crate::config::run_prefix;
+    use crate::endpoint::IpcTransport;
     use shared::transport::{unique_run_id, Peer};
 
     #[test]
@@ -392,7 +394,7 @@ mod tests {
         let prefix = run_prefix(&l.run_id);
         let t = IpcTransport::<crate::service::Ipc>::open(&l, Peer::World, &IpcOptions::default())
             .expect("open");
-        let before = ipc::run_resources(&l).expect("list").len();
+        let before = files::run_resources(&l).expect("list").len();
         assert!(before > 0);
         let swept = sweep(false).expect("sweep");
         let mine = swept
@@ -401,7 +403,7 @@ mod tests {
             .expect("the live run is found");
         assert!(matches!(mine.verdict, Verdict::Live(_)), "{mine:?}");
         assert_eq!(mine.removed, 0);
-        assert_eq!(ipc::run_resources(&l).expect("list").len(), before);
+        assert_eq!(files::run_resources(&l).expect("list").len(), before);
         // Closed, the run's owner (this process) is still alive: still kept.
         drop(t);
         let run = runs_on_disk()
@@ -414,7 +416,7 @@ mod tests {
             Verdict::Live(_)
         ));
         assert!(last_one_out(&l.run_id).expect("last one out").is_some());
-        assert!(ipc::run_resources(&l).expect("list").is_empty());
+        assert!(files::run_resources(&l).expect("list").is_empty());
     }
 
     #[test]
@@ -443,11 +445,11 @@ mod tests {
         let dry = sweep(true).expect("dry");
         let mine = dry.iter().find(|s| s.prefix == prefix).expect("listed");
         assert_eq!(mine.removed, 0);
-        assert!(!ipc::run_resources(&l).expect("list").is_empty());
+        assert!(!files::run_resources(&l).expect("list").is_empty());
         let swept = sweep(false).expect("sweep");
         let mine = swept.iter().find(|s| s.prefix == prefix).expect("listed");
         assert!(mine.removed > 0, "{mine:?}");
-        assert!(ipc::run_resources(&l).expect("list").is_empty());
+        assert!(files::run_resources(&l).expect("list").is_empty());
     }
 
     #[test]
