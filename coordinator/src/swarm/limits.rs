@@ -12,6 +12,7 @@
 //! one). The children inherit the coordinator's descriptor limit.
 
 use anyhow::{bail, Result};
+use rustix::process::{getrlimit, setrlimit, Resource, Rlimit};
 
 /// Open files the coordinator (and a little fewer the world-server) needs per agent
 /// (measured: 1,439 at 100 agents; per agent 4 data segments, 2 service files, 2 port
@@ -40,44 +41,34 @@ pub fn check(agents: u32) -> Result<()> {
             );
         }
     }
-    // SAFETY: getrlimit fills the struct we pass.
-    let mut procs = libc::rlimit {
-        rlim_cur: 0,
-        rlim_max: 0,
-    };
-    if unsafe { libc::getrlimit(libc::RLIMIT_NPROC, &mut procs) } == 0
-        && procs.rlim_cur != libc::RLIM_INFINITY
-        && procs.rlim_cur < n + 64
-    {
-        bail!(
-            "{agents} agents need {} processes, but this user may run {} (ulimit -u, RLIMIT_NPROC): raise it or run fewer --modules",
-            n + 2,
-            procs.rlim_cur
-        );
+    // (`None`: unlimited)
+    if let Some(procs) = getrlimit(Resource::Nproc).current {
+        if procs < n + 64 {
+            bail!(
+                "{agents} agents need {} processes, but this user may run {procs} (ulimit -u, RLIMIT_NPROC): raise it or run fewer --modules",
+                n + 2,
+            );
+        }
     }
     Ok(())
 }
 
 fn raise_open_files(files: u64, agents: u32) -> Result<()> {
-    let mut lim = libc::rlimit {
-        rlim_cur: 0,
-        rlim_max: 0,
+    // (`None`: unlimited)
+    let lim = getrlimit(Resource::Nofile);
+    let Some(cur) = lim.current else {
+        return Ok(());
     };
-    // SAFETY: getrlimit fills the struct we pass.
-    if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) } != 0 {
+    if cur >= files {
         return Ok(());
     }
-    let cur: u64 = lim.rlim_cur;
-    if lim.rlim_cur == libc::RLIM_INFINITY || cur >= files {
-        return Ok(());
-    }
-    let want = libc::rlimit {
-        rlim_cur: files as libc::rlim_t,
-        rlim_max: lim.rlim_max.max(files as libc::rlim_t),
+    let want = Rlimit {
+        current: Some(files),
+        maximum: lim.maximum.map(|max| max.max(files)),
     };
-    // SAFETY: setrlimit reads the struct we pass. Raising the hard limit needs
-    // CAP_SYS_RESOURCE; without it we try the soft limit alone.
-    if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &want) } == 0 {
+    // Raising the hard limit needs CAP_SYS_RESOURCE; without it we try the soft limit
+    // alone.
+    if setrlimit(Resource::Nofile, want).is_ok() {
         tracing::info!(
             from = cur,
             to = files,
@@ -85,17 +76,17 @@ fn raise_open_files(files: u64, agents: u32) -> Result<()> {
         );
         return Ok(());
     }
-    let hard: u64 = lim.rlim_max;
-    if lim.rlim_max == libc::RLIM_INFINITY || hard >= files {
-        let soft = libc::rlimit {
-            rlim_cur: files as libc::rlim_t,
-            rlim_max: lim.rlim_max,
+    if lim.maximum.is_none_or(|hard| hard >= files) {
+        let soft = Rlimit {
+            current: Some(files),
+            maximum: lim.maximum,
         };
-        // SAFETY: as above; a soft limit up to the hard one needs no privilege.
-        if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &soft) } == 0 {
+        // A soft limit up to the hard one needs no privilege.
+        if setrlimit(Resource::Nofile, soft).is_ok() {
             return Ok(());
         }
     }
+    let hard = lim.maximum.unwrap_or(u64::MAX);
     bail!(
         "{agents} agents need about {files} open files in the coordinator and in the world-server ({FILES_PER_AGENT} per agent), but this machine allows {hard} (ulimit -n, RLIMIT_NOFILE; raising it needs root): raise it (ulimit -Hn {files}) or run fewer --modules"
     )

@@ -2,6 +2,8 @@
 //! exit, one task reports Ctrl-C / SIGTERM; the driver thread hears both through a channel.
 
 use anyhow::{Context, Result};
+use rustix::fd::BorrowedFd;
+use rustix::io::{fcntl_getfd, fcntl_setfd, FdFlags};
 use shared::cpus::CpuSet;
 use shared::transport::Peer;
 use std::collections::HashMap;
@@ -314,12 +316,11 @@ fn no_inheritance() {
         .filter(|&fd| fd > 2)
         .collect();
     for fd in fds {
-        // SAFETY: F_GETFD/F_SETFD on a descriptor number; an invalid one fails harmlessly.
-        unsafe {
-            let flags = libc::fcntl(fd, libc::F_GETFD);
-            if flags >= 0 {
-                libc::fcntl(fd, libc::F_SETFD, flags | libc::FD_CLOEXEC);
-            }
+        // SAFETY: the number is only borrowed for F_GETFD/F_SETFD, which change nothing but
+        // the flag; one closed since the listing (the listing's own) fails harmlessly.
+        let fd = unsafe { BorrowedFd::borrow_raw(fd) };
+        if let Ok(flags) = fcntl_getfd(fd) {
+            let _ = fcntl_setfd(fd, flags | FdFlags::CLOEXEC);
         }
     }
 }
