@@ -191,8 +191,7 @@ impl<S: Service> Inbox<S> {
 
     /// Copies everything delivered so far out of the subscribers `pending` names
     /// (releasing the shared-memory samples at once) into the local queue, restoring
-    /// per-sender order.
-    /// The transport's own messages found are returned, not queued.
+    /// per-sender order; the transport's own messages found are returned, not queued.
     pub(crate) fn drain(&mut self, pending: Pending) -> Result<Internal, TransportError> {
         let mut batch = std::mem::take(&mut self.batch);
         let r = self.drain_into(&mut batch, pending);
