@@ -111,26 +111,34 @@ bench_transport() {
 # coordinator, world-server and agent (e.g. a worktree of another commit, built with
 # `cargo build --workspace --release --features zenoh`, its target/release). The same synchronous swarm
 # (pooled GAPS, T = 50, --seed 1, one core) with each build in turn, pair by pair (the
-# ratio of a pair is taken while the machine's speed is the same), at 6, 20 and 70 agents;
-# episodes/s from the run's own clock (timings.csv); the two curves must be equal.
+# ratio of a pair is taken while the machine's speed is the same), at 6, 20 and 70 agents
+# (or the sizes in SIZES, e.g. SIZES="70 300 1000": from 300 on at the default placement,
+# as bench_scale runs them); episodes/s from the run's own clock (timings.csv); the two
+# curves must be equal.
 bench_against() {
     local other=$1 pairs=5 n p d e this that
     [ "$QUICK" = 1 ] && pairs=2
     [ -x "$other/coordinator" ] || { echo "bench.sh against: no coordinator in $other" >&2; exit 2; }
-    declare -A EP=([6]=600 [20]=150 [70]=30)
-    [ "$QUICK" = 1 ] && EP=([6]=200 [20]=40 [70]=10)
+    declare -A EP=([6]=600 [20]=150 [70]=30 [300]=10 [1000]=10)
+    [ "$QUICK" = 1 ] && EP=([6]=200 [20]=40 [70]=10 [300]=4 [1000]=4)
     echo
-    echo "== this build ($B) against $other: the same swarm, one core, in turn (episodes/s; medians of $pairs pairs)"
+    echo "== this build ($B) against $other: the same swarm (one core below 300 agents), in turn (episodes/s; medians of $pairs pairs)"
     printf '%7s %9s %12s %12s %12s %6s
 ' agents episodes "this ep/s" "other ep/s" "this/other" load
-    for n in 6 20 70; do
-        local ratios="" mine="" theirs="" l
+    for n in ${SIZES:-6 20 70}; do
+        local ratios="" mine="" theirs="" l place=one-core
+        [ "$n" -ge 300 ] && place=default
+        [ -n "${EP[$n]:-}" ] || EP[$n]=10
         l=$(load)
         for p in $(seq 1 "$pairs"); do
             for e in "$B" "$other"; do
                 d=$OUT/against$n-$([ "$e" = "$B" ] && echo this || echo other)
                 rm -rf "$d"
-                "$e/coordinator" swarm --modules "$n" --episodes "${EP[$n]}" --seed 1 --placement one-core --out "$d" >"$d.log" 2>&1
+                if [ "$place" = one-core ]; then
+                    "$e/coordinator" swarm --modules "$n" --episodes "${EP[$n]}" --seed 1 --placement one-core --out "$d" >"$d.log" 2>&1
+                else
+                    "$e/coordinator" swarm --modules "$n" --episodes "${EP[$n]}" --seed 1 --out "$d" >"$d.log" 2>&1
+                fi
             done
             cmp -s "$OUT/against$n-this/curve.csv" "$OUT/against$n-other/curve.csv" ||
                 echo "  !! the two builds' curves differ at $n agents"

@@ -113,7 +113,7 @@ impl<S: Service> IpcTransport<S> {
             }
         }
 
-        let services = open_inbox_services(&node, layout, me, deadline)?;
+        let services = open_inbox_services(&node, layout, me, None, deadline)?;
         let inbox = Inbox::open(&services, me, layout.agents)?;
         let mut outboxes: Vec<Option<Outbox<S>>> =
             (0..layout.agents as usize + 2).map(|_| None).collect();

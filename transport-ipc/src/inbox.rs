@@ -20,7 +20,7 @@ use shared::transport::{Incoming, Peer, Received, TransportError};
 use crate::header::{
     code_peer, code_slot, decode_hot, MsgHeader, FLAG_HOT, FLAG_PROBE, FLAG_PROBE_ACK,
 };
-use crate::limits::{inbox_service_names, EVENT_MSG};
+use crate::limits::{inbox_service_names, mail_service_name, EVENT_MSG, MAX_SHARDS};
 use crate::open::{port_err, wait_err, InboxServices};
 
 /// The next expected sequence number of every sender: by [`peer_slot`] for the peers of
@@ -69,21 +69,25 @@ impl Reorder {
 /// drain. The bound spares the last look of an unbounded drain: iceoryx2's `receive`
 /// finds "nothing" only after scanning every sender's connection (71 at the world of a
 /// 70-agent swarm).
+/// Counted by shard: a notification with id `EVENT_MSG + k` names shard `k`
+/// (`limits`, "Shards").
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub(crate) struct Pending {
-    messages: u64,
+    messages: [u64; MAX_SHARDS],
 }
 
 impl Pending {
-    pub(crate) const ALL: Pending = Pending { messages: u64::MAX };
+    pub(crate) const ALL: Pending = Pending {
+        messages: [u64::MAX; MAX_SHARDS],
+    };
 
     pub(crate) fn any(self) -> bool {
-        self.messages > 0
+        self.messages.iter().any(|&m| m > 0)
     }
 
     fn add(&mut self, id: EventId, count: u64) {
-        match id.as_value() {
-            EVENT_MSG => self.messages = self.messages.saturating_add(count),
+        match id.as_value().checked_sub(EVENT_MSG) {
+            Some(k) if k < MAX_SHARDS => self.messages[k] = self.messages[k].saturating_add(count),
             _ => *self = Pending::ALL,
         }
     }
@@ -114,7 +118,8 @@ pub(crate) struct Inbox<S: Service> {
     /// A drain's messages before they are ordered and queued (kept for its capacity).
     batch: Vec<(MsgHeader, Incoming)>,
     listener: Listener<S>,
-    sub: Subscriber<S, [u8], MsgHeader>,
+    /// One per shard of the inbox, by shard.
+    subs: Vec<Subscriber<S, [u8], MsgHeader>>,
 }
 
 impl<S: Service> Inbox<S> {
@@ -125,7 +130,7 @@ impl<S: Service> Inbox<S> {
         me: Peer,
         agents: u32,
     ) -> Result<Self, TransportError> {
-        let (mail_n, wake_n) = inbox_service_names(me);
+        let (_, wake_n) = inbox_service_names(me);
         // Listener first: once a sender sees our subscriber, its
         // notifications must reach us.
         let listener = services
@@ -133,11 +138,14 @@ impl<S: Service> Inbox<S> {
             .listener_builder()
             .create()
             .map_err(|e| port_err(&wake_n, "listener", e))?;
-        let sub = services
-            .mail
-            .subscriber_builder()
-            .create()
-            .map_err(|e| port_err(&mail_n, "subscriber", e))?;
+        let mut subs = Vec::with_capacity(services.mail.len());
+        for (mail, &k) in services.mail.iter().zip(&services.shards) {
+            let sub = mail
+                .subscriber_builder()
+                .create()
+                .map_err(|e| port_err(&mail_service_name(me, k), "subscriber", e))?;
+            subs.push(sub);
+        }
         Ok(Self {
             me,
             agents,
@@ -145,7 +153,7 @@ impl<S: Service> Inbox<S> {
             reorder: Reorder::new(agents),
             batch: Vec::new(),
             listener,
-            sub,
+            subs,
         })
     }
 
@@ -161,7 +169,9 @@ impl<S: Service> Inbox<S> {
 
     /// Connects the subscriber to every port registered so far.
     pub(crate) fn update_connections(&self) {
-        let _ = self.sub.update_connections();
+        for sub in &self.subs {
+            let _ = sub.update_connections();
+        }
     }
 
     /// Consumes pending wake-up events without blocking; says which subscribers they
@@ -249,9 +259,22 @@ impl<S: Service> Inbox<S> {
         batch: &mut Vec<(MsgHeader, Incoming)>,
         pending: Pending,
     ) -> Result<(), TransportError> {
-        let mut left = pending.messages;
+        for (k, sub) in self.subs.iter().enumerate() {
+            self.drain_subscriber(k, sub, batch, pending.messages[k])?;
+        }
+        Ok(())
+    }
+
+    /// At most `left` messages of shard `k`'s subscriber `sub` into `batch`.
+    fn drain_subscriber(
+        &self,
+        k: usize,
+        sub: &Subscriber<S, [u8], MsgHeader>,
+        batch: &mut Vec<(MsgHeader, Incoming)>,
+        mut left: u64,
+    ) -> Result<(), TransportError> {
         while left > 0 {
-            match self.sub.receive() {
+            match sub.receive() {
                 Ok(Some(s)) => {
                     let h = *s.user_header();
                     let m = match (h.flags, decode_hot(s.payload())) {
@@ -264,7 +287,7 @@ impl<S: Service> Inbox<S> {
                 Ok(None) => break,
                 Err(e) => {
                     return Err(TransportError::Receive {
-                        what: format!("iceoryx2 service `{}`", inbox_service_names(self.me).0),
+                        what: format!("iceoryx2 service `{}`", mail_service_name(self.me, k)),
                         source: Box::new(e),
                     })
                 }

@@ -47,8 +47,8 @@ pub use header::{
     decode_hot, encode_hot, HotSample, MsgHeader, FLAG_HOT, FLAG_PROBE, FLAG_PROBE_ACK, HOT_BYTES,
 };
 pub use limits::{
-    inbox_service_names, InboxLimits, EVENT_MSG, STATE_MAX_WATCHERS, STATE_SERVICE,
-    STATE_WAKE_SERVICE,
+    inbox_service_names, inbox_shards, mail_service_name, shard_of, InboxLimits, EVENT_MSG,
+    MAX_SHARDS, SHARD_SENDERS, STATE_MAX_WATCHERS, STATE_SERVICE, STATE_WAKE_SERVICE,
 };
 pub use nodes::{
     cleanup_dead_nodes, dead_nodes, list_nodes, list_prefix_nodes, CleanupReport, NodeInfo,

@@ -19,8 +19,8 @@ use shared::transport::{Peer, SwarmLayout, TransportError, STATE_BUFFER_SIZE};
 use crate::config::IpcOptions;
 use crate::header::MsgHeader;
 use crate::limits::{
-    inbox_service_names, state_nodes, InboxLimits, BORROWED_SAMPLES, EVENT_ID_MAX, SPARE_SENDERS,
-    STATE_MAX_WATCHERS, STATE_SERVICE, STATE_WAKE_SERVICE,
+    inbox_service_names, mail_service_name, state_nodes, InboxLimits, BORROWED_SAMPLES,
+    EVENT_ID_MAX, SPARE_SENDERS, STATE_MAX_WATCHERS, STATE_SERVICE, STATE_WAKE_SERVICE,
 };
 
 pub(crate) fn service_name(name: &str) -> Result<ServiceName, TransportError> {
@@ -116,34 +116,47 @@ pub(crate) fn event_transient(e: &EventOpenOrCreateError) -> bool {
 pub(crate) type MailService<S> = PubSubFactory<S, [u8], MsgHeader>;
 pub(crate) type StateService<S> = PubSubFactory<S, [u8], ()>;
 
+/// Services of one peer's inbox: the pub-sub services of its shards (`shards`, in
+/// `mail`'s order: every shard for the owner, one for a sender) and its wake service.
 pub(crate) struct InboxServices<S: Service> {
-    pub(crate) mail: MailService<S>,
+    pub(crate) mail: Vec<MailService<S>>,
+    pub(crate) shards: Vec<usize>,
     pub(crate) wake: EventFactory<S>,
 }
 
+/// Opens `owner`'s inbox services: its shard `only` (a sender's) or every shard (the
+/// owner's).
 pub(crate) fn open_inbox_services<S: Service>(
     node: &Node<S>,
     layout: &SwarmLayout,
     owner: Peer,
+    only: Option<usize>,
     deadline: Instant,
 ) -> Result<InboxServices<S>, TransportError> {
     let lim = InboxLimits::of(layout, owner);
-    let (mail_n, wake_n) = inbox_service_names(owner);
-
-    let name = service_name(&mail_n)?;
-    let mail = retry(&mail_n, deadline, pubsub_transient, || {
-        node.service_builder(&name)
-            .publish_subscribe::<[u8]>()
-            .user_header::<MsgHeader>()
-            .enable_safe_overflow(false)
-            .history_size(0)
-            .subscriber_max_buffer_size(lim.buffer)
-            .subscriber_max_borrowed_samples(BORROWED_SAMPLES)
-            .max_publishers(lim.max_publishers)
-            .max_subscribers(lim.max_subscribers)
-            .max_nodes(lim.max_nodes)
-            .open_or_create()
-    })?;
+    let (_, wake_n) = inbox_service_names(owner);
+    let shards: Vec<usize> = match only {
+        Some(k) => vec![k],
+        None => (0..lim.shards).collect(),
+    };
+    let mut mail = Vec::with_capacity(shards.len());
+    for &k in &shards {
+        let mail_n = mail_service_name(owner, k);
+        let name = service_name(&mail_n)?;
+        mail.push(retry(&mail_n, deadline, pubsub_transient, || {
+            node.service_builder(&name)
+                .publish_subscribe::<[u8]>()
+                .user_header::<MsgHeader>()
+                .enable_safe_overflow(false)
+                .history_size(0)
+                .subscriber_max_buffer_size(lim.buffer)
+                .subscriber_max_borrowed_samples(BORROWED_SAMPLES)
+                .max_publishers(lim.max_publishers)
+                .max_subscribers(lim.max_subscribers)
+                .max_nodes(lim.max_nodes)
+                .open_or_create()
+        })?);
+    }
 
     let name = service_name(&wake_n)?;
     let wake = retry(&wake_n, deadline, event_transient, || {
@@ -151,15 +164,15 @@ pub(crate) fn open_inbox_services<S: Service>(
             .event()
             .max_notifiers(lim.max_notifiers)
             .max_listeners(lim.max_listeners)
-            .max_nodes(lim.max_nodes)
-            .event_id_max_value(EVENT_ID_MAX)
+            .max_nodes(lim.max_wake_nodes)
+            .event_id_max_value(lim.event_id_max)
             .disable_notifier_created_event()
             .disable_notifier_dropped_event()
             .disable_notifier_dead_event()
             .disable_deadline()
             .open_or_create()
     })?;
-    Ok(InboxServices { mail, wake })
+    Ok(InboxServices { mail, shards, wake })
 }
 
 pub(crate) fn open_state_services<S: Service>(

@@ -25,7 +25,8 @@ use shared::transport::{Peer, SwarmLayout, TransportError};
 use crate::config::IpcOptions;
 use crate::header::{peer_code, MsgHeader, FLAG_HOT, FLAG_PROBE, HOT_BYTES};
 use crate::limits::{
-    inbox_service_names, EVENT_MAIL, EVENT_MSG, INITIAL_CTRL_SLICE, LOANED_SAMPLES,
+    inbox_service_names, inbox_shards, mail_service_name, shard_event, shard_of, EVENT_MAIL,
+    INITIAL_CTRL_SLICE, LOANED_SAMPLES,
 };
 use crate::open::{open_inbox_services, port_err, InboxServices};
 
@@ -39,6 +40,8 @@ pub(crate) struct Outbox<S: Service> {
     send_timeout: Duration,
     mail: Publisher<S, [u8], MsgHeader>,
     notifier: Notifier<S>,
+    /// The event id of our shard of the peer's inbox (a message is in that shard).
+    event: EventId,
     services: InboxServices<S>,
     next_seq: u64,
     delivered: bool,
@@ -71,11 +74,11 @@ impl<S: Service> Outbox<S> {
         options: &IpcOptions,
         deadline: Instant,
     ) -> Result<Self, TransportError> {
-        let services = open_inbox_services(node, layout, to, deadline)?;
-        let (mail_n, wake_n) = inbox_service_names(to);
+        let shard = shard_of(inbox_shards(layout.senders_to(to).len()), me);
+        let services = open_inbox_services(node, layout, to, Some(shard), deadline)?;
+        let (mail_n, wake_n) = (mail_service_name(to, shard), inbox_service_names(to).1);
         let initial = layout.max_ctrl_bytes.clamp(HOT_BYTES, INITIAL_CTRL_SLICE);
-        let mail = services
-            .mail
+        let mail = services.mail[0]
             .publisher_builder()
             .max_loaned_samples(LOANED_SAMPLES)
             .initial_max_slice_len(initial)
@@ -100,6 +103,7 @@ impl<S: Service> Outbox<S> {
             send_timeout: options.send_timeout,
             mail,
             notifier,
+            event: EventId::new(shard_event(shard)),
             services,
             next_seq: 0,
             delivered: false,
@@ -158,7 +162,10 @@ impl<S: Service> Outbox<S> {
                         source: Box::new(e),
                     });
             }
-            let receiver_exists = self.services.mail.dynamic_config().number_of_subscribers() > 0;
+            let receiver_exists = self.services.mail[0]
+                .dynamic_config()
+                .number_of_subscribers()
+                > 0;
             if !receiver_exists {
                 return Err(if self.delivered {
                     TransportError::PeerGone { peer: to }
@@ -180,7 +187,7 @@ impl<S: Service> Outbox<S> {
     /// [`FLAG_HOT`]: an encoded hot frame, else the transport's own).
     pub(crate) fn send(&mut self, flags: u32, bytes: &[u8]) -> Result<(), TransportError> {
         let (to, waited) = (self.to, self.send_timeout);
-        self.send_with(flags, EventId::new(EVENT_MSG), |ob, header| {
+        self.send_with(flags, self.event, |ob, header| {
             let mut sample =
                 ob.mail
                     .loan_slice_uninit(bytes.len())
@@ -224,7 +231,10 @@ impl<S: Service> Outbox<S> {
     /// Whether the peer's endpoint is currently open (its inbox subscribers and
     /// listener exist). Cheap: reads the services' dynamic configs.
     pub(crate) fn peer_connected(&self) -> bool {
-        self.services.mail.dynamic_config().number_of_subscribers() > 0
+        self.services.mail[0]
+            .dynamic_config()
+            .number_of_subscribers()
+            > 0
             && self.services.wake.dynamic_config().number_of_listeners() > 0
     }
 }
