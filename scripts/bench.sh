@@ -13,8 +13,9 @@
 #   scripts/bench.sh rounds          # only the two settings of a synchronous round (--rounds)
 #   scripts/bench.sh scale           # only the swarm at 6, 70, 300 and 1,000 agents and the engine at 10^4-10^6
 #
-# Builds with CARGO_TARGET_DIR (default: target). Writes its raw outputs to
-# ${BENCH_OUT:-runs/bench}/.
+# Builds with CARGO_TARGET_DIR (default: target), the workspace's binaries with the `zenoh`
+# feature as .ci/run does (a test run afterwards finds the binaries it expects). Writes its
+# raw outputs to ${BENCH_OUT:-runs/bench}/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 TARGET=${CARGO_TARGET_DIR:-target}
@@ -360,7 +361,7 @@ bench_busy() {
 
 if [ "${1:-}" = scale ]; then
     echo "load average at start: $(cut -d" " -f1-3 /proc/loadavg)"
-    cargo build --release --workspace --bins -q
+    cargo build --release --workspace --bins --features zenoh -q
     load() { cut -d" " -f1 /proc/loadavg; }
     bench_scale
     bench_stop
@@ -395,7 +396,7 @@ fi
 
 if [ "${1:-}" = checkpoints ]; then
     echo "load average at start: $(cut -d" " -f1-3 /proc/loadavg)"
-    cargo build --release -p coordinator -q
+    cargo build --release --workspace --bins --features zenoh -q
     bench_checkpoints
     exit 0
 fi
