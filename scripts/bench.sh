@@ -12,6 +12,7 @@
 #   scripts/bench.sh against DIR     # this build's swarm against another build's (DIR: its target/release)
 #   scripts/bench.sh rounds          # only the two settings of a synchronous round (--rounds)
 #   scripts/bench.sh scale           # only the swarm at 6, 70, 300 and 1,000 agents and the engine at 10^4-10^6
+#   scripts/bench.sh stop            # only scale's stop and busy parts (1,000 agents stopped; 300 beside busy loops)
 #
 # Builds with CARGO_TARGET_DIR (default: target), the workspace's binaries with the `zenoh`
 # feature as .ci/run does (a test run afterwards finds the binaries it expects). Writes its
@@ -326,16 +327,17 @@ bench_stop() {
         else
             while kill -0 "$c" 2>/dev/null && ! { [ -f "$d/curve.csv" ] && [ "$(wc -l <"$d/curve.csv")" -ge 3 ]; }; do sleep 0.05; done
         fi
-        rid=$(cat "$d/run-id" 2>/dev/null)
+        rid=$(cat "$d/run-id" 2>/dev/null || true)
         t0=$(date +%s%N)
         kill -"$sig" "$c" 2>/dev/null
         while :; do
-            procs=$(pgrep -f -- "${rid:-no-run-id}" | wc -l)
-            files=$(find /dev/shm -maxdepth 1 -name "rl-${rid:0:16}*" 2>/dev/null | wc -l)
+            # (`|| true`: pgrep finds nothing at the end, and the script runs with pipefail)
+            procs=$(pgrep -f -- "${rid:-no-run-id}" | wc -l || true)
+            files=$(find /dev/shm -maxdepth 1 -name "rl-${rid:0:16}*" 2>/dev/null | wc -l || true)
             if [ "$procs" = 0 ] && [ "$files" = 0 ] && ! kill -0 "$c" 2>/dev/null; then break; fi
             sleep 0.05
         done
-        wait "$c" 2>/dev/null
+        wait "$c" 2>/dev/null || true # (a stopped run exits non-zero)
         awk -v t="$(( $(date +%s%N) - t0 ))" -v s="$sig" -v w="$when" -v l="$(load)" \
             'BEGIN{printf "  SIG%-4s during %-8s gone in %5.2f s   load %s\n", s, (w == "start" ? "start-up" : "episodes"), t/1e9, l}'
     done
@@ -359,11 +361,11 @@ bench_busy() {
     echo "  exit $rc, $(grep -c 'failed (' "$d.log") agents failed, curve $same, load $l at start"
 }
 
-if [ "${1:-}" = scale ]; then
+if [ "${1:-}" = scale ] || [ "${1:-}" = stop ]; then
     echo "load average at start: $(cut -d" " -f1-3 /proc/loadavg)"
     cargo build --release --workspace --bins --features zenoh -q
     load() { cut -d" " -f1 /proc/loadavg; }
-    bench_scale
+    [ "$1" = stop ] || bench_scale
     bench_stop
     bench_busy
     exit 0
