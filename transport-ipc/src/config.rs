@@ -39,6 +39,13 @@ pub struct IpcOptions {
     /// it, messages sent shortly before exiting to a peer that has not
     /// received since we opened are lost. 0 disables the wait.
     pub linger: Duration,
+    /// Open the outbox to a peer at the first send to it (or the first question whether
+    /// it is connected) rather than when the endpoint opens. Default `false`: every
+    /// failure surfaces at open. The coordinator opens lazily: it spawns the agents after
+    /// opening its endpoint, and every forked child copies, and closes at exec, the
+    /// descriptors its parent holds: with an outbox to each of 1,000 agents' inboxes that
+    /// was about 8,000 at every spawn (BENCHMARKS.md, "Scale").
+    pub lazy_outboxes: bool,
 }
 
 impl Default for IpcOptions {
@@ -49,6 +56,7 @@ impl Default for IpcOptions {
             send_timeout: Duration::from_secs(1),
             open_timeout: Duration::from_secs(5),
             linger: Duration::from_secs(1),
+            lazy_outboxes: false,
         }
     }
 }

@@ -52,8 +52,11 @@ pub struct IpcTransport<S: Service = service::Ipc> {
     /// When a `recv` that finds messages looks at the termination flag next.
     next_termination_check: Instant,
     inbox: Inbox<S>,
-    /// By [`peer_slot`]: `Some` for every peer this endpoint sends to.
+    /// By [`peer_slot`]: `Some` for every peer this endpoint sends to (with
+    /// [`IpcOptions::lazy_outboxes`], once it first sent there).
     outboxes: Vec<Option<Outbox<S>>>,
+    /// For the outboxes opened later ([`IpcOptions::lazy_outboxes`]).
+    options: IpcOptions,
     state: Option<StateOutbox<S>>,
     _inbox: InboxServices<S>,
     // dropped last
@@ -82,7 +85,8 @@ impl<S: Service> Drop for IpcTransport<S> {
 
 impl<S: Service> IpcTransport<S> {
     /// Opens `me`'s inbox and outboxes to every peer `me` talks to (eagerly, so
-    /// that all shared memory is set up and every failure surfaces here).
+    /// that all shared memory is set up and every failure surfaces here; with
+    /// [`IpcOptions::lazy_outboxes`] each outbox at its first use).
     /// Safe to call from all processes of a run at the same time.
     pub fn open(
         layout: &SwarmLayout,
@@ -118,6 +122,9 @@ impl<S: Service> IpcTransport<S> {
         let mut outboxes: Vec<Option<Outbox<S>>> =
             (0..layout.agents as usize + 2).map(|_| None).collect();
         for to in layout.destinations(me) {
+            if options.lazy_outboxes {
+                break;
+            }
             let outbox = Outbox::open(&node, layout, me, to, options, deadline)?;
             let slot =
                 peer_slot(layout.agents, to).ok_or(TransportError::UnknownPeer { peer: to })?;
@@ -138,6 +145,7 @@ impl<S: Service> IpcTransport<S> {
             next_termination_check: Instant::now(),
             inbox,
             outboxes,
+            options: options.clone(),
             state,
             _inbox: services,
             node,
@@ -165,13 +173,26 @@ impl<S: Service> IpcTransport<S> {
     }
 
     /// The outbox to `to`, or why there is none. (Outboxes exist for exactly the
-    /// layout's destinations of `me`, every one of them a route `check_route` allows.)
+    /// layout's destinations of `me`, every one of them a route `check_route` allows;
+    /// with [`IpcOptions::lazy_outboxes`] one is opened here at its first use.)
     fn outbox(&mut self, to: Peer) -> Result<&mut Outbox<S>, TransportError> {
         if self.outbox_ref(to).is_none() {
             self.layout.check_route(self.me, to)?;
-            return Err(TransportError::UnknownPeer { peer: to });
+            let slot = peer_slot(self.layout.agents, to)
+                .filter(|_| self.options.lazy_outboxes)
+                .ok_or(TransportError::UnknownPeer { peer: to })?;
+            let deadline = open_deadline(&self.options);
+            let ob = Outbox::open(
+                &self.node,
+                &self.layout,
+                self.me,
+                to,
+                &self.options,
+                deadline,
+            )?;
+            self.outboxes[slot] = Some(ob);
         }
-        Ok(self.outbox_mut(to).expect("looked up above"))
+        Ok(self.outbox_mut(to).expect("looked up or opened above"))
     }
 
     /// Sends `bytes` to `to` with header flags `flags`.
@@ -202,8 +223,13 @@ impl<S: Service> IpcTransport<S> {
         self.inbox.update_connections();
         for code in probes {
             let peer = code_peer(code);
-            let Some(ob) = self.outbox_mut(peer) else {
-                continue;
+            // (a lazy endpoint opens the outbox to answer: the prober waits for it)
+            let ob = match self.outbox(peer) {
+                Ok(ob) => ob,
+                Err(e) => {
+                    tracing::debug!(peer = %peer, error = %e, "probe from a peer we cannot answer");
+                    continue;
+                }
             };
             if let Err(e) = ob.send(FLAG_PROBE_ACK, &[]) {
                 tracing::debug!(peer = %peer, error = %e, "probe answer not sent");
@@ -247,12 +273,8 @@ impl<S: Service> IpcTransport<S> {
 
     /// Whether `peer`'s endpoint is currently open (its inbox subscribers and
     /// listener exist). Cheap: reads the services' dynamic configs.
-    pub fn peer_connected(&self, peer: Peer) -> Result<bool, TransportError> {
-        let ob = self.outbox_ref(peer).ok_or(TransportError::NotRoutable {
-            from: self.me,
-            to: peer,
-        })?;
-        Ok(ob.peer_connected())
+    pub fn peer_connected(&mut self, peer: Peer) -> Result<bool, TransportError> {
+        Ok(self.outbox(peer)?.peer_connected())
     }
 
     /// Copies everything delivered so far out of the subscribers `pending` names
@@ -600,12 +622,46 @@ mod tests {
     fn peer_connected_follows_the_inbox() {
         let l = layout("ipc-connected", 1, 128);
         let _cleanup_l = Cleanup(l.clone());
-        let world = open(&l, Peer::World);
+        let mut world = open(&l, Peer::World);
         assert!(!world.peer_connected(Peer::Agent(0)).unwrap());
         let agent = open(&l, Peer::Agent(0));
         assert!(world.peer_connected(Peer::Agent(0)).unwrap());
         drop(agent);
         assert!(!world.peer_connected(Peer::Agent(0)).unwrap());
+    }
+
+    /// A lazy endpoint opens an outbox at its first use: none at open, then the one it
+    /// sent to, and messages go both ways as with eager outboxes (probes answered too).
+    #[test]
+    fn lazy_outboxes_open_at_their_first_send() {
+        let l = layout("ipc-lazy", 3, 128);
+        let _cleanup_l = Cleanup(l.clone());
+        let lazy = IpcOptions {
+            lazy_outboxes: true,
+            ..IpcOptions::default()
+        };
+        let mut coord: IpcTransport = IpcTransport::open(&l, Peer::Coordinator, &lazy).unwrap();
+        assert_eq!(coord.outboxes.iter().flatten().count(), 0);
+        let mut agent = open(&l, Peer::Agent(1));
+        agent.send_ctrl(Peer::Coordinator, b"hello").unwrap();
+        let got = coord
+            .recv(Duration::from_secs(5))
+            .unwrap()
+            .expect("the agent's hello");
+        assert_eq!(
+            (got.from, got.msg),
+            (Peer::Agent(1), Incoming::Ctrl(b"hello".to_vec()))
+        );
+        coord.send_ctrl(Peer::Agent(1), b"welcome").unwrap();
+        assert_eq!(coord.outboxes.iter().flatten().count(), 1);
+        let got = agent.recv(Duration::from_secs(5)).unwrap().map(|r| r.msg);
+        assert_eq!(got, Some(Incoming::Ctrl(b"welcome".to_vec())));
+        assert!(!coord.peer_connected(Peer::Agent(2)).unwrap());
+        assert_eq!(coord.outboxes.iter().flatten().count(), 2);
+        assert!(
+            coord.send_ctrl(Peer::Agent(7), b"x").is_err(),
+            "not in the layout"
+        );
     }
 
     /// A receiver that opened but never received (its subscriber is not connected to the

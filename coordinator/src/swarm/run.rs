@@ -125,8 +125,11 @@ pub(super) fn run_swarm_ipc(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) 
     // No linger: the coordinator closes its endpoint only after every process of the run
     // is gone, so nobody is left to receive what it sent last (with the default it waited
     // a second for the confirmations of killed peers).
+    // Outboxes opened at their first send: the agents are spawned after this, and each
+    // fork would copy (and close at exec) the descriptors of an outbox to every agent.
     let ipc_options = IpcOptions {
         linger: Duration::ZERO,
+        lazy_outboxes: true,
         ..IpcOptions::default()
     };
     let t: IpcTransport = IpcTransport::open(&layout, Peer::Coordinator, &ipc_options)
