@@ -121,10 +121,12 @@ impl<S: Service> IpcTransport<S> {
         let inbox = Inbox::open(&services, me, layout.agents)?;
         let mut outboxes: Vec<Option<Outbox<S>>> =
             (0..layout.agents as usize + 2).map(|_| None).collect();
-        for to in layout.destinations(me) {
-            if options.lazy_outboxes {
-                break;
-            }
+        let eager = if options.lazy_outboxes {
+            Vec::new()
+        } else {
+            layout.destinations(me)
+        };
+        for to in eager {
             let outbox = Outbox::open(&node, layout, me, to, options, deadline)?;
             let slot =
                 peer_slot(layout.agents, to).ok_or(TransportError::UnknownPeer { peer: to })?;
@@ -491,16 +493,7 @@ mod tests {
         }
     }
 
-    fn frame(step: u32) -> HotFrame {
-        HotFrame {
-            kind: 7,
-            module: 3,
-            episode: 11,
-            step,
-            a: u64::MAX - u64::from(step),
-            b: 0x0123_4567_89ab_cdef,
-        }
-    }
+    use shared::transport::contract::frame;
 
     fn open(l: &SwarmLayout, me: Peer) -> IpcTransport {
         IpcTransport::open(l, me, &IpcOptions::default()).expect("open")

@@ -19,7 +19,7 @@ use shared::transport::{Peer, SwarmLayout, TransportError, STATE_BUFFER_SIZE};
 use crate::config::IpcOptions;
 use crate::header::MsgHeader;
 use crate::limits::{
-    inbox_service_names, mail_service_name, state_nodes, InboxLimits, BORROWED_SAMPLES,
+    inbox_service_names, mail_service_name, shard_of, state_nodes, InboxLimits, BORROWED_SAMPLES,
     EVENT_ID_MAX, SPARE_SENDERS, STATE_MAX_WATCHERS, STATE_SERVICE, STATE_WAKE_SERVICE,
 };
 
@@ -113,30 +113,41 @@ pub(crate) fn event_transient(e: &EventOpenOrCreateError) -> bool {
     }
 }
 
+/// How a publisher whose first samples hold `initial` bytes grows them up to `max`:
+/// by powers of two, or not at all when they already hold `max`.
+pub(crate) fn slice_allocation(max: usize, initial: usize) -> AllocationStrategy {
+    if max > initial {
+        AllocationStrategy::PowerOfTwo
+    } else {
+        AllocationStrategy::Static
+    }
+}
+
 pub(crate) type MailService<S> = PubSubFactory<S, [u8], MsgHeader>;
 pub(crate) type StateService<S> = PubSubFactory<S, [u8], ()>;
 
 /// Services of one peer's inbox: the pub-sub services of its shards (`shards`, in
-/// `mail`'s order: every shard for the owner, one for a sender) and its wake service.
+/// `mail`'s order: every shard for the owner, the sender's own for a sender) and its
+/// wake service.
 pub(crate) struct InboxServices<S: Service> {
     pub(crate) mail: Vec<MailService<S>>,
     pub(crate) shards: Vec<usize>,
     pub(crate) wake: EventFactory<S>,
 }
 
-/// Opens `owner`'s inbox services: its shard `only` (a sender's) or every shard (the
-/// owner's).
+/// Opens `owner`'s inbox services: the shard `sender` sends to (a sender's), or every
+/// shard (`None`: the owner's).
 pub(crate) fn open_inbox_services<S: Service>(
     node: &Node<S>,
     layout: &SwarmLayout,
     owner: Peer,
-    only: Option<usize>,
+    sender: Option<Peer>,
     deadline: Instant,
 ) -> Result<InboxServices<S>, TransportError> {
     let lim = InboxLimits::of(layout, owner);
     let (_, wake_n) = inbox_service_names(owner);
-    let shards: Vec<usize> = match only {
-        Some(k) => vec![k],
+    let shards: Vec<usize> = match sender {
+        Some(p) => vec![shard_of(lim.shards, p)],
         None => (0..lim.shards).collect(),
     };
     let mut mail = Vec::with_capacity(shards.len());

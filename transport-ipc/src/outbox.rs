@@ -25,10 +25,10 @@ use shared::transport::{Peer, SwarmLayout, TransportError};
 use crate::config::IpcOptions;
 use crate::header::{peer_code, MsgHeader, FLAG_HOT, FLAG_PROBE, HOT_BYTES};
 use crate::limits::{
-    inbox_service_names, inbox_shards, mail_service_name, shard_event, shard_of, EVENT_MAIL,
-    INITIAL_CTRL_SLICE, LOANED_SAMPLES,
+    inbox_service_names, mail_service_name, shard_event, EVENT_MAIL, INITIAL_CTRL_SLICE,
+    LOANED_SAMPLES,
 };
-use crate::open::{open_inbox_services, port_err, InboxServices};
+use crate::open::{open_inbox_services, port_err, slice_allocation, InboxServices};
 
 /// The sending side of an endpoint towards one peer.
 pub(crate) struct Outbox<S: Service> {
@@ -74,19 +74,15 @@ impl<S: Service> Outbox<S> {
         options: &IpcOptions,
         deadline: Instant,
     ) -> Result<Self, TransportError> {
-        let shard = shard_of(inbox_shards(layout.senders_to(to).len()), me);
-        let services = open_inbox_services(node, layout, to, Some(shard), deadline)?;
+        let services = open_inbox_services(node, layout, to, Some(me), deadline)?;
+        let shard = services.shards[0];
         let (mail_n, wake_n) = (mail_service_name(to, shard), inbox_service_names(to).1);
         let initial = layout.max_ctrl_bytes.clamp(HOT_BYTES, INITIAL_CTRL_SLICE);
         let mail = services.mail[0]
             .publisher_builder()
             .max_loaned_samples(LOANED_SAMPLES)
             .initial_max_slice_len(initial)
-            .allocation_strategy(if layout.max_ctrl_bytes > initial {
-                AllocationStrategy::PowerOfTwo
-            } else {
-                AllocationStrategy::Static
-            })
+            .allocation_strategy(slice_allocation(layout.max_ctrl_bytes, initial))
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .set_backpressure_handler(backpressure_handler(options.send_timeout))
             .create()

@@ -24,7 +24,8 @@ use crate::limits::{
     EVENT_MAIL, INITIAL_CTRL_SLICE, LOANED_SAMPLES, STATE_SERVICE, STATE_WAKE_SERVICE,
 };
 use crate::open::{
-    create_node, open_deadline, open_state_services, port_err, wait_err, StateService,
+    create_node, open_deadline, open_state_services, port_err, slice_allocation, wait_err,
+    StateService,
 };
 use crate::service;
 
@@ -49,11 +50,7 @@ impl<S: Service> StateOutbox<S> {
             .publisher_builder()
             .max_loaned_samples(LOANED_SAMPLES)
             .initial_max_slice_len(initial)
-            .allocation_strategy(if layout.max_ctrl_bytes > initial {
-                AllocationStrategy::PowerOfTwo
-            } else {
-                AllocationStrategy::Static
-            })
+            .allocation_strategy(slice_allocation(layout.max_ctrl_bytes, initial))
             .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
             .map_err(|e| port_err(STATE_SERVICE, "publisher", e))?;

@@ -40,21 +40,20 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
         }
         // The agents still to answer, counted once and then kept by each answer (a
         // message costs the same at any size); counted again only after a death.
-        let pending = |d: &Self, got: &[Option<V>]| {
+        let unanswered = |d: &Self, got: &[Option<V>]| -> Vec<u32> {
             d.living()
                 .filter(|&i| wanted[i as usize] && got[i as usize].is_none())
-                .count()
+                .collect()
         };
-        let mut left = pending(self, &got);
+        let mut left = unanswered(self, &got).len();
         loop {
             if left == 0 {
                 return Ok(got);
             }
             match self.poll(what, self.opts.agent_timeout)? {
                 None => {
-                    let fresh: Vec<u32> = self
-                        .living()
-                        .filter(|&i| wanted[i as usize] && got[i as usize].is_none())
+                    let fresh: Vec<u32> = unanswered(self, &got)
+                        .into_iter()
                         .filter(|&i| !std::mem::replace(&mut killed[i as usize], true))
                         .collect();
                     if fresh.is_empty() {
@@ -64,7 +63,7 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
                 }
                 Some(Up::Died(i, why)) => {
                     self.on_death(i, &why)?;
-                    left = pending(self, &got);
+                    left = unanswered(self, &got).len();
                 }
                 Some(Up::Agent(AgentToCoordinator::Problem { module, message })) => {
                     bail!("agent {module}: {message}")
@@ -86,11 +85,11 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
                 },
                 Some(Up::World(WorldToCoordinator::AgentSilent { module, episode })) => {
                     self.silent(module, episode)?;
-                    left = pending(self, &got);
+                    left = unanswered(self, &got).len();
                 }
                 Some(Up::World(WorldToCoordinator::AgentGone { module, episode })) => {
                     self.gone(module, &world_saw_gone(episode))?;
-                    left = pending(self, &got);
+                    left = unanswered(self, &got).len();
                 }
                 Some(Up::World(m)) => bail!(
                     "unexpected message from the world-server while waiting for {what}: {m:?}"

@@ -80,7 +80,9 @@ macro_rules! contract_tests {
 
 const WAIT: Duration = Duration::from_secs(5);
 
-fn frame(step: u32) -> HotFrame {
+/// A hot frame whose fields all say something (`step` and `a` differ per frame), for
+/// the backends' own tests too.
+pub fn frame(step: u32) -> HotFrame {
     HotFrame {
         kind: 7,
         module: 3,
