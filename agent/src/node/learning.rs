@@ -17,27 +17,8 @@ impl<T: Transport> Agent<T> {
         let me = self.me;
         match m {
             CoordinatorToAgent::Welcome => self.welcomed = true,
-            CoordinatorToAgent::EpisodeEnd {
-                episode,
-                reward,
-                views,
-            } => {
-                if views.is_empty() {
-                    self.settle_rounds();
-                } else {
-                    self.settle_played(&views);
-                }
-                let counts = self.learner.episode_counts();
-                if self.cfg.learning == Learning::Pooled {
-                    self.tell_coordinator(&AgentToCoordinator::Counts {
-                        module: me,
-                        episode,
-                        counts: counts.to_wire(),
-                    })?;
-                } else {
-                    self.learner.update(&counts, reward);
-                    self.send_updated(episode)?;
-                }
+            CoordinatorToAgent::EpisodeEnd { episode, reward } => {
+                self.on_episode_end(episode, reward)?
             }
             CoordinatorToAgent::PooledUpdate {
                 episode,
@@ -69,6 +50,22 @@ impl<T: Transport> Agent<T> {
             CoordinatorToAgent::Shutdown => {}
         }
         Ok(())
+    }
+
+    /// Learns from episode `episode`'s counters (settled) and its `reward`: pooled learners
+    /// send them to the coordinator, the others update.
+    pub(super) fn learn(&mut self, episode: u32, reward: f64) -> Result<(), AgentError> {
+        let counts = self.learner.episode_counts();
+        if self.cfg.learning == Learning::Pooled {
+            Ok(self.tell_coordinator(&AgentToCoordinator::Counts {
+                module: self.me,
+                episode,
+                counts: counts.to_wire(),
+            })?)
+        } else {
+            self.learner.update(&counts, reward);
+            self.send_updated(episode)
+        }
     }
 
     /// I applied the update of `episode`.

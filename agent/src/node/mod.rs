@@ -8,7 +8,7 @@
 //! agent draws one uniform per round to come, in round order (the engine's draws), and
 //! answers with a `Plan` of its actions under that view or a `Table` of its plans for
 //! every view it knows; it counts each round's final choice at the episode's end (with
-//! tables, under the views the world reports). With `--rounds turns` every look has a
+//! tables, under the views the world reports in `Played`). With `--rounds turns` every look has a
 //! horizon of one round and no table: one draw and one action per turn.
 //!
 //! The `agent` binary opens the iceoryx2 transport and hands it to [`Agent::new`]; the
@@ -215,6 +215,11 @@ impl<T: Transport> Agent<T> {
                     if direction_of(&bytes) == Some(Direction::AgentToAgent as u8) =>
                 {
                     self.on_agent_message(from, &bytes)?
+                }
+                Incoming::Ctrl(bytes)
+                    if direction_of(&bytes) == Some(Direction::WorldToAgent as u8) =>
+                {
+                    self.on_played(from, &bytes)?
                 }
                 Incoming::Ctrl(_) if matches!(from, Peer::Agent(_)) => {
                     tracing::warn!(

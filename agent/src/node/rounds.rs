@@ -14,13 +14,16 @@
 //! the run (the most frequent ones if they are too many, [`TABLE_MAX_ACTIONS`]) and of the
 //! looked-at view, for up to [`TABLE_ROUNDS`] rounds. The world then looks again only at a
 //! view the agent never saw, and tells the agent at the episode's end which view it had at
-//! each round (`EpisodeEnd::views`): the agent counts, for each round, its choice under
-//! that view with that round's draw. Learning by agreement (whose episode ends without an
-//! `EpisodeEnd`) plans view by view: the world allows it no table.
+//! each round (`Played`, straight from the world): the agent counts, for each round, its
+//! choice under that view with that round's draw, once both the `Played` and the
+//! coordinator's `EpisodeEnd` are there (in either order: no order holds between two
+//! senders). Learning by agreement (whose episode ends without an `EpisodeEnd`) plans view
+//! by view: the world allows it no table.
 
 use super::{Agent, AgentError};
 use shared::messages::agent_to_world::{AgentToWorld, Plan, Table};
-use shared::messages::{encode, Direction, NO_TURN, TABLE_MAX_ACTIONS, TABLE_ROUNDS};
+use shared::messages::world_to_agent::Played;
+use shared::messages::{decode, encode, Direction, NO_TURN, TABLE_MAX_ACTIONS, TABLE_ROUNDS};
 use shared::transport::{Peer, Transport};
 
 /// The agent's round state: the episode's draws and choices so far, and the views the
@@ -35,6 +38,12 @@ pub(super) struct Rounds {
     table_end: u32,
     /// How often the module saw each view over the run (its turns), for its tables.
     seen: Vec<u32>,
+    /// The last episode in which the agent sent a table (the world then reports its views).
+    tabled_in: Option<u32>,
+    /// The world's report of the views played, come before the coordinator's `EpisodeEnd`.
+    played: Option<Played>,
+    /// The coordinator's `EpisodeEnd` (episode, reward), come before the world's report.
+    end_due: Option<(u32, f64)>,
 }
 
 impl Rounds {
@@ -150,6 +159,7 @@ impl<T: Transport> Agent<T> {
             self.learner.choose_all(u32::from(v), draws, &mut actions);
         }
         self.rounds.table_end = end;
+        self.rounds.tabled_in = Some(episode);
         let table = Table {
             module: self.me,
             episode,
@@ -162,9 +172,53 @@ impl<T: Transport> Agent<T> {
         Ok(self.t.send_ctrl(Peer::World, &bytes)?)
     }
 
+    /// Episode `episode` ended with `reward` (the coordinator's `EpisodeEnd`): its turns
+    /// are counted and learnt from now, or, after a table, once the world's `Played` is
+    /// here too.
+    pub(super) fn on_episode_end(&mut self, episode: u32, reward: f64) -> Result<(), AgentError> {
+        if self.rounds.tabled_in != Some(episode) {
+            self.settle_rounds();
+            return self.learn(episode, reward);
+        }
+        match self.rounds.played.take() {
+            Some(p) if p.episode == episode => {
+                self.settle_played(&p.views);
+                self.learn(episode, reward)
+            }
+            _ => {
+                self.rounds.end_due = Some((episode, reward));
+                Ok(())
+            }
+        }
+    }
+
+    /// The world's report of the views played (control, from `from`): kept for the
+    /// episode's end, or taken now if its `EpisodeEnd` came first.
+    pub(super) fn on_played(&mut self, from: Peer, bytes: &[u8]) -> Result<(), AgentError> {
+        let p = match decode::<Played>(Direction::WorldToAgent, bytes) {
+            Ok(p) if from == Peer::World && p.module == self.me => p,
+            other => {
+                let error = other.err().map(|e| e.to_string());
+                tracing::warn!(module = self.me, %from, ?error, "a report of views not the world's to this module; ignored");
+                return Ok(());
+            }
+        };
+        match self.rounds.end_due {
+            Some((episode, reward)) if episode == p.episode => {
+                self.rounds.end_due = None;
+                self.settle_played(&p.views);
+                self.learn(episode, reward)
+            }
+            _ => {
+                self.rounds.played = Some(p);
+                Ok(())
+            }
+        }
+    }
+
     /// Counts each round's choice under the view the world reports for it (rounds with
     /// tables), in place of the choices of the looks.
-    pub(super) fn settle_played(&mut self, views: &[u16]) {
+    fn settle_played(&mut self, views: &[u16]) {
         let obs = self.cfg.observation.count();
         let draws = std::mem::take(&mut self.rounds.draws);
         for (r, &v) in views.iter().enumerate() {
@@ -203,6 +257,111 @@ impl<T: Transport> Agent<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// One episode of one module in planned rounds with a table, the world reporting
+    /// `views`; with `played_first` its `Played` comes before the coordinator's
+    /// `EpisodeEnd`, else after it (and after a report in the world's name from the
+    /// coordinator, which the agent ignores). The counters the agent then sends (pooled
+    /// learning, the default).
+    fn one_tabled_episode(played_first: bool, views: &[u16]) -> WireCounts {
+        use super::super::AgentOptions;
+        use shared::config::RunConfig;
+        use shared::messages::agent_to_coordinator::AgentToCoordinator;
+        use shared::messages::coordinator_to_agent::CoordinatorToAgent;
+        use shared::messages::world_to_agent::WorldToAgent;
+        use shared::messages::PLAN_ROUNDS;
+        use shared::transport::{Incoming, MemoryHub, MemoryTransport};
+        use std::time::Duration;
+
+        let mut cfg = RunConfig::default();
+        cfg.steps = 4;
+        let layout = shared::messages::layout_for("played", 1, &cfg);
+        let hub = MemoryHub::new(&layout).unwrap();
+        let (mut world, mut coord) = (
+            hub.endpoint(Peer::World).unwrap(),
+            hub.endpoint(Peer::Coordinator).unwrap(),
+        );
+        let policy = crate::init::initial_policy(&cfg).unwrap();
+        let me = hub.endpoint(Peer::Agent(0)).unwrap();
+        let agent = Agent::new(me, cfg, 0, policy, AgentOptions::default());
+        let run = std::thread::spawn(move || agent.run());
+        let next = |t: &mut MemoryTransport| match t.recv(Duration::from_millis(300)).unwrap() {
+            Some(r) => match r.msg {
+                Incoming::Ctrl(b) => Some(b),
+                Incoming::Hot(f) => panic!("a frame {f:?}"),
+            },
+            None => None,
+        };
+        let hello: AgentToCoordinator =
+            decode(Direction::AgentToCoordinator, &next(&mut coord).unwrap()).unwrap();
+        assert!(matches!(hello, AgentToCoordinator::Hello { module: 0, .. }));
+        let look = WorldToAgent::Look {
+            module: 0,
+            episode: 0,
+            step: 0,
+            observation: 5,
+            beta: 1.0,
+            horizon: PLAN_ROUNDS,
+            tables: true,
+        };
+        world.send_hot(Peer::Agent(0), &look.encode()).unwrap();
+        let table: Table = decode(Direction::AgentToWorld, &next(&mut world).unwrap()).unwrap();
+        assert_eq!((table.from, table.rounds), (0, 4));
+
+        let played = Played {
+            module: 0,
+            episode: 0,
+            views: views.to_vec(),
+        };
+        let played = encode(Direction::WorldToAgent, &played);
+        let end = CoordinatorToAgent::EpisodeEnd {
+            episode: 0,
+            reward: 2.0,
+        };
+        let end = encode(Direction::CoordinatorToAgent, &end);
+        if played_first {
+            world.send_ctrl(Peer::Agent(0), &played).unwrap();
+            coord.send_ctrl(Peer::Agent(0), &end).unwrap();
+        } else {
+            coord.send_ctrl(Peer::Agent(0), &end).unwrap();
+            coord.send_ctrl(Peer::Agent(0), &played).unwrap();
+            assert_eq!(
+                next(&mut coord),
+                None,
+                "no update before the world's report"
+            );
+            world.send_ctrl(Peer::Agent(0), &played).unwrap();
+        }
+        let sent = decode(Direction::AgentToCoordinator, &next(&mut coord).unwrap());
+        let Ok(AgentToCoordinator::Counts { counts, .. }) = sent else {
+            panic!("not the episode's counters: {sent:?}");
+        };
+        let stop = encode(Direction::CoordinatorToAgent, &CoordinatorToAgent::Shutdown);
+        coord.send_ctrl(Peer::Agent(0), &stop).unwrap();
+        run.join().unwrap().unwrap();
+        counts
+    }
+
+    use shared::messages::coordinator_to_agent::WireCounts;
+
+    #[test]
+    fn the_views_played_and_the_episode_end_are_taken_in_either_order() {
+        let views = [5, 5, NO_TURN, 5];
+        let first = one_tabled_episode(true, &views);
+        assert_eq!(first, one_tabled_episode(false, &views));
+        assert_eq!(first.obs, [5]);
+        assert_eq!(
+            first.counts.iter().sum::<u32>(),
+            3,
+            "the three turns reported"
+        );
+        let none = one_tabled_episode(true, &[NO_TURN; 4]);
+        assert_eq!(
+            none.counts.iter().sum::<u32>(),
+            0,
+            "no turn reported, none counted"
+        );
+    }
 
     #[test]
     fn a_table_holds_the_views_seen_most_often_and_the_one_looked_at() {

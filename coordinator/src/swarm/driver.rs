@@ -12,7 +12,6 @@ use shared::messages::coordinator_to_agent::CoordinatorToAgent;
 use shared::messages::coordinator_to_world::CoordinatorToWorld;
 use shared::messages::{encode, Direction};
 use shared::transport::{Peer, Transport, TransportError};
-use std::borrow::Cow;
 
 /// Who takes part in the run now.
 #[derive(Clone, Debug)]
@@ -104,16 +103,8 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
     /// returned once all were tried.
     pub(super) fn tell_agents(&mut self, msg: &CoordinatorToAgent) -> Result<()> {
         let bytes = encode(Direction::CoordinatorToAgent, msg);
-        self.tell_each_agent(|_| Cow::Borrowed(&bytes))
-    }
-
-    /// As [`Driver::tell_agents`], agent `i` hearing the encoded message `bytes_for(i)`.
-    pub(super) fn tell_each_agent<'b>(
-        &mut self,
-        bytes_for: impl Fn(u32) -> Cow<'b, [u8]>,
-    ) -> Result<()> {
         let mut first_failure = None;
-        for (i, e) in self.send_to_living(bytes_for) {
+        for (i, e) in self.send_to_living(&bytes) {
             if e.is_absent_peer() {
                 self.gone(i, &format!("its endpoint was gone ({e})"))?;
             } else {
@@ -131,22 +122,19 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
     /// end, or before a world-server restart, an agent already gone is no failure).
     pub(super) fn shutdown_agents(&mut self) {
         let bytes = encode(Direction::CoordinatorToAgent, &CoordinatorToAgent::Shutdown);
-        for (i, e) in self.send_to_living(|_| Cow::Borrowed(&bytes)) {
+        for (i, e) in self.send_to_living(&bytes) {
             tracing::debug!(module = i, error = %e, "shutdown not delivered to agent {i}");
         }
     }
 
-    /// Sends every living agent `i` the bytes `bytes_for(i)`; the sends that failed.
-    fn send_to_living<'b>(
-        &mut self,
-        bytes_for: impl Fn(u32) -> Cow<'b, [u8]>,
-    ) -> Vec<(u32, TransportError)> {
+    /// Sends every living agent the bytes `bytes`; the sends that failed.
+    fn send_to_living(&mut self, bytes: &[u8]) -> Vec<(u32, TransportError)> {
         let living: Vec<u32> = self.living().collect();
         living
             .into_iter()
             .filter_map(|i| {
                 self.t
-                    .send_ctrl(Peer::Agent(i), &bytes_for(i))
+                    .send_ctrl(Peer::Agent(i), bytes)
                     .err()
                     .map(|e| (i, e))
             })
@@ -268,7 +256,6 @@ mod tests {
         d.tell_agents(&CoordinatorToAgent::EpisodeEnd {
             episode: 0,
             reward: 1.0,
-            views: Vec::new(),
         })
         .expect("agent 0's absence is a failure of agent 0 only");
         assert!(d.is_dead(0));

@@ -17,9 +17,7 @@ use shared::messages::agent_to_coordinator::AgentToCoordinator;
 use shared::messages::coordinator_to_agent::CoordinatorToAgent;
 use shared::messages::coordinator_to_world::CoordinatorToWorld;
 use shared::messages::world_to_coordinator::WorldToCoordinator;
-use shared::messages::{encode, Direction};
 use shared::transport::Transport;
-use std::borrow::Cow;
 
 impl<T: Transport, N: Nodes> Driver<T, N> {
     /// One episode: the world runs it, the agents learn from its reward.
@@ -94,7 +92,7 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
         };
         if cfg.learning != Learning::Agreement {
             traffic.coordinator_learning += self.living().count() as u64;
-            self.tell_episode_end(e, learn_from, &done.views)?;
+            self.tell_episode_end(e, learn_from)?;
         }
         if cfg.learning == Learning::Pooled {
             let parts = self.collect("the agents' counters", |m| match m {
@@ -214,33 +212,8 @@ fn agreed(m: AgentToCoordinator, e: u32) -> std::result::Result<(u32, Answer), A
 }
 
 impl<T: Transport, N: Nodes> Driver<T, N> {
-    /// Every living agent hears that episode `e` ended with `reward`; in planned rounds
-    /// with tables, each with its module's part of the world's `views` (its view at each
-    /// round), from which it counts its turns.
-    fn tell_episode_end(&mut self, e: u32, reward: f64, views: &[u16]) -> Result<()> {
-        let steps = self.cfg.steps as usize;
-        if views.is_empty() {
-            return self.tell_agents(&CoordinatorToAgent::EpisodeEnd {
-                episode: e,
-                reward,
-                views: Vec::new(),
-            });
-        }
-        if views.len() != self.roster.n as usize * steps {
-            bail!(
-                "episode {e}: the world reported {} views, expected {} modules x {steps} rounds",
-                views.len(),
-                self.roster.n
-            );
-        }
-        self.tell_each_agent(|i| {
-            let mine = &views[i as usize * steps..(i as usize + 1) * steps];
-            let msg = CoordinatorToAgent::EpisodeEnd {
-                episode: e,
-                reward,
-                views: mine.to_vec(),
-            };
-            Cow::Owned(encode(Direction::CoordinatorToAgent, &msg))
-        })
+    /// Every living agent hears that episode `e` ended with `reward`.
+    fn tell_episode_end(&mut self, e: u32, reward: f64) -> Result<()> {
+        self.tell_agents(&CoordinatorToAgent::EpisodeEnd { episode: e, reward })
     }
 }

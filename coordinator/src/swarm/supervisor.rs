@@ -325,24 +325,27 @@ fn no_inheritance() {
     }
 }
 
-/// Sends `sig` to the one process `pid`; refuses (`false`) a pid that would address a
-/// process group or every process (0, or one past `i32::MAX` that turns negative).
+/// Sends `sig` to the one process `pid` (0: only asks whether it is there); refuses
+/// (`false`) a pid that would address a process group or every process (0, or one past
+/// `i32::MAX` that turns negative), and a signal number that names no signal.
 pub fn signal_pid(pid: u32, sig: i32) -> bool {
-    let Ok(p) = i32::try_from(pid) else {
+    use rustix::process::{kill_process, test_kill_process, Pid, Signal};
+    let Some(p) = i32::try_from(pid)
+        .ok()
+        .filter(|&p| p > 0)
+        .and_then(Pid::from_raw)
+    else {
         return false;
     };
-    if p <= 0 {
+    // Whether the process is still there is the caller's question (its exit status).
+    if sig == 0 {
+        let _ = test_kill_process(p);
+    } else if let Some(sig) = Signal::from_named_raw(sig) {
+        let _ = kill_process(p, sig);
+    } else {
         return false;
     }
-    // SAFETY: kill(2) on one positive pid (a child we started); no memory is touched.
-    unsafe {
-        kill(p, sig);
-    }
     true
-}
-
-extern "C" {
-    fn kill(pid: i32, sig: i32) -> i32;
 }
 
 #[cfg(test)]
@@ -358,5 +361,7 @@ mod tests {
         assert!(!signal_pid(1 << 31, 0));
         // Signal 0 only checks that the process exists: ours does.
         assert!(signal_pid(std::process::id(), 0));
+        // A number that names no signal is refused, not sent.
+        assert!(!signal_pid(std::process::id(), 1000));
     }
 }

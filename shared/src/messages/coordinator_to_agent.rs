@@ -15,15 +15,9 @@ pub enum CoordinatorToAgent {
     /// Answer to the agent's `Hello`.
     Welcome,
     /// The episode ended with this reward. Independent learners update from their own
-    /// counters and answer `Updated`; pooled learners answer `Counts`. In planned rounds
-    /// with tables, `views` is the module's view at each round (`messages::NO_TURN`
-    /// where it had no turn), as the world played them: the agent counts its turns from
-    /// it. Empty otherwise.
-    EpisodeEnd {
-        episode: u32,
-        reward: f64,
-        views: Vec<u16>,
-    },
+    /// counters and answer `Updated`; pooled learners answer `Counts`. An agent that
+    /// answered a look with a table counts its turns from the world's `Played` first.
+    EpisodeEnd { episode: u32, reward: f64 },
     /// Pooled learning: the sum of every module's counters; apply the update with it.
     PooledUpdate {
         episode: u32,

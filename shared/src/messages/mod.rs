@@ -17,7 +17,7 @@ use crate::transport::HotFrame;
 use serde::{de::DeserializeOwned, Serialize};
 
 /// Version of the swarm protocol; processes of different versions refuse each other.
-pub const PROTOCOL_VERSION: u16 = 8;
+pub const PROTOCOL_VERSION: u16 = 9;
 
 /// The direction tags of control messages.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -32,6 +32,9 @@ pub enum Direction {
     /// Synchronous rounds: an agent's table of plans, one per view
     /// ([`agent_to_world::Table`]).
     AgentToWorld = 6,
+    /// Synchronous rounds with tables: the views a module played, from the world at the
+    /// episode's end ([`world_to_agent::Played`]).
+    WorldToAgent = 7,
 }
 
 /// A message that cannot be decoded.
@@ -165,9 +168,9 @@ pub fn layout_for(
     // f64 per action each.
     let agree = observations * (5 + 8 * actions);
     // Planned rounds: an agent's table (one byte an action, three of varint a view) and
-    // the world's report of every module's view at every round (three bytes each).
+    // the world's report of a module's view at every round (three bytes each).
     let table = TABLE_MAX_ACTIONS + 3 * observations.min(TABLE_MAX_ACTIONS);
-    let views = 3 * modules as usize * cfg.steps as usize;
+    let views = 3 * cfg.steps as usize;
     let largest = counts.max(policy).max(agree).max(table).max(views);
     let layout = crate::transport::SwarmLayout::new(run_id, modules, 4096 + largest);
     if cfg.learning == crate::config::Learning::Agreement {

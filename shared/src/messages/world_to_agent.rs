@@ -1,7 +1,20 @@
-//! World-server to agent (hot path).
+//! World-server to agent: the hot path's frames, and planned rounds' [`Played`] (control).
 
 use super::{frame, kind, DecodeError, PLAN_ROUNDS};
 use crate::transport::HotFrame;
+use serde::{Deserialize, Serialize};
+
+/// Planned rounds with tables, at the episode's end: the view module `module` had at each
+/// round of `episode` as the world played it (`messages::NO_TURN` where it had no turn).
+/// Sent to every module the world asked for a table in the episode, before the world's
+/// `EpisodeDone`; the agent counts its turns from it (control: it is as long as the
+/// episode).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Played {
+    pub module: u32,
+    pub episode: u32,
+    pub views: Vec<u16>,
+}
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum WorldToAgent {

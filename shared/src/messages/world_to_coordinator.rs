@@ -24,11 +24,6 @@ pub struct EpisodeDone {
     /// Synchronous: the looks at a module whose plan still covered the round (its view
     /// had changed).
     pub rechecks: u64,
-    /// Planned rounds with tables: every module's view at each of its turns, module by
-    /// module, round by round (`messages::NO_TURN` for a round without its turn); the
-    /// coordinator hands each agent its part with `EpisodeEnd`. Empty when no agent sent a
-    /// table (`--rounds turns`, learning by agreement).
-    pub views: Vec<u16>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

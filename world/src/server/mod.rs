@@ -294,7 +294,6 @@ impl<T: Transport + StateBroadcast> World<T> {
             refused: self.refused,
             turn_frames: self.rounds.stats.frames - before.frames,
             rechecks: self.rounds.stats.rechecks - before.rechecks,
-            views: self.played_views(),
         })
     }
 
@@ -329,7 +328,18 @@ impl<T: Transport + StateBroadcast> World<T> {
         episode: u32,
         msg: &WorldToAgent,
     ) -> Result<bool, WorldError> {
-        match self.t.send_hot(Peer::Agent(id), &msg.encode()) {
+        let frame = msg.encode();
+        self.deliver(id, episode, |t| t.send_hot(Peer::Agent(id), &frame))
+    }
+
+    /// `send` to module `id`'s agent, as [`Self::send_to_agent`] sends.
+    fn deliver(
+        &mut self,
+        id: u32,
+        episode: u32,
+        send: impl FnOnce(&mut T) -> Result<(), TransportError>,
+    ) -> Result<bool, WorldError> {
+        match send(&mut self.t) {
             Ok(()) => Ok(true),
             Err(e) if e.is_absent_peer() => {
                 tracing::warn!(module = id, error = %e, "agent gone; its module is inert");

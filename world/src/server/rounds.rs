@@ -13,15 +13,17 @@
 //! [`RoundProtocol`] sets the horizon: `plans` (plans of up to [`PLAN_ROUNDS`] rounds, and
 //! tables unless the modules learn by agreement) or `turns` (one round, no table: a look
 //! and a one-action plan at every turn, one frame each way, the embedded module's
-//! pattern). With tables, the world reports each module's view at each round with the
-//! episode's end (`EpisodeDone::views`), so that the agent counts the plans played.
+//! pattern). With tables, the world tells each module it asked for a table the view it had
+//! at each round, at the episode's end (`Played`), so that its agent counts the plans played.
 
 use super::{World, WorldError};
 use crate::episode::Turn;
 use shared::config::Learning;
 use shared::messages::agent_to_world::{AgentToWorld, Plan, Table};
-use shared::messages::world_to_agent::WorldToAgent;
-use shared::messages::{decode, direction_of, Direction, NO_TURN, PLAN_ROUNDS, TABLE_ROUNDS};
+use shared::messages::world_to_agent::{Played, WorldToAgent};
+use shared::messages::{
+    decode, direction_of, encode, Direction, NO_TURN, PLAN_ROUNDS, TABLE_ROUNDS,
+};
 use shared::transport::{Incoming, Peer, Received, StateBroadcast, Transport};
 use std::time::{Duration, Instant};
 
@@ -76,12 +78,10 @@ pub(super) struct Rounds {
     books: Vec<Book>,
     /// The look awaiting its answer: (module, round, view).
     awaiting: Option<(u32, u32, u16)>,
-    /// The answer that came.
-    answer: Option<Answer>,
     /// Each module's view at each round, module by module (`NO_TURN`: no turn).
     views: Vec<u16>,
-    /// Whether a table was taken this episode (the views are then reported).
-    tabled: bool,
+    /// The modules asked for a table this episode (told what they played at its end).
+    asked: Vec<bool>,
     /// The episode's horizon, and whether its looks allow a table.
     horizon: u32,
     tables: bool,
@@ -95,10 +95,10 @@ enum Answer {
 }
 
 /// How the wait for a look's answer ended.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug)]
 enum LookEnd {
-    /// The module's plan or table came (its book holds it once taken).
-    Answered,
+    /// The module's plan or table came.
+    Answered(Answer),
     /// It became inert while the world waited (the coordinator said so, or it stayed
     /// silent past the turn timeout and the coordinator is there to hear it).
     Inert,
@@ -134,7 +134,8 @@ impl Rounds {
         self.books.iter_mut().for_each(Book::clear);
         self.views.clear();
         self.views.resize(modules * steps, NO_TURN);
-        self.tabled = false;
+        self.asked.clear();
+        self.asked.resize(modules, false);
         self.horizon = horizon;
         self.tables = tables;
     }
@@ -242,18 +243,31 @@ impl<T: Transport + StateBroadcast> World<T> {
                     }
                     self.publish(episode, step)
                 }
-                Turn::EpisodeEnd => return Ok(()),
+                Turn::EpisodeEnd => return self.tell_played(episode),
             }
         }
     }
 
-    /// The views of the episode just played, if the agents need them (a table was taken).
-    pub(super) fn played_views(&mut self) -> Vec<u16> {
-        if std::mem::take(&mut self.rounds.tabled) {
-            std::mem::take(&mut self.rounds.views)
-        } else {
-            Vec::new()
+    /// Tells each module asked for a table what it played at each round of `episode`
+    /// (before the episode's `EpisodeDone`, so it comes first where the transport keeps
+    /// that order; the agent waits for it where it does not).
+    fn tell_played(&mut self, episode: u32) -> Result<(), WorldError> {
+        let steps = self.cfg.steps as usize;
+        for id in 0..self.rounds.asked.len() {
+            if !self.rounds.asked[id] {
+                continue;
+            }
+            let played = Played {
+                module: id as u32,
+                episode,
+                views: self.rounds.views[id * steps..(id + 1) * steps].to_vec(),
+            };
+            let bytes = encode(Direction::WorldToAgent, &played);
+            self.deliver(id as u32, episode, |t| {
+                t.send_ctrl(Peer::Agent(id as u32), &bytes)
+            })?;
         }
+        Ok(())
     }
 
     /// Tells module `id` what it sees from round `step` on and waits for its plan or its
@@ -278,23 +292,16 @@ impl<T: Transport + StateBroadcast> World<T> {
         if !self.send_to_agent(id, episode, &msg)? {
             return Ok(false);
         }
+        self.rounds.asked[id as usize] |= self.rounds.tables;
         self.rounds.stats.frames += 1;
         self.rounds.awaiting = Some((id, step, observation));
-        self.rounds.answer = None;
         let end = self.await_answer(id, episode, step);
         self.rounds.awaiting = None;
-        let answer = self.rounds.answer.take();
-        if end? != LookEnd::Answered {
-            return Ok(false);
-        }
         let book = &mut self.rounds.books[id as usize];
-        match answer {
-            Some(Answer::Plan(plan)) => book.put(observation, step, plan.as_slice()),
-            Some(Answer::Table(t)) => {
-                book.take_table(&t);
-                self.rounds.tabled = true;
-            }
-            None => return Ok(false),
+        match end? {
+            LookEnd::Answered(Answer::Plan(plan)) => book.put(observation, step, plan.as_slice()),
+            LookEnd::Answered(Answer::Table(t)) => book.take_table(&t),
+            LookEnd::Inert | LookEnd::Waiting => return Ok(false),
         }
         Ok(true)
     }
@@ -309,7 +316,7 @@ impl<T: Transport + StateBroadcast> World<T> {
             // inbox is quiet: a flood from other agents must not hide a silent one.
             if let Some(msg) = self.t.recv(Duration::from_millis(200))? {
                 let end = self.take_round_message(msg, episode, Some(id))?;
-                if end != LookEnd::Waiting {
+                if !matches!(end, LookEnd::Waiting) {
                     return Ok(end);
                 }
             }
@@ -339,7 +346,7 @@ impl<T: Transport + StateBroadcast> World<T> {
         Ok(LookEnd::Inert)
     }
 
-    /// One message in a synchronous episode: the awaited plan (`Answered`), the news that
+    /// One message in a synchronous episode: the awaited answer (`Answered`), the news that
     /// the awaited module `awaited` is inert (`Inert`), a module made inert (its plans
     /// dropped), or anything else refused and counted.
     fn take_round_message(
@@ -358,13 +365,11 @@ impl<T: Transport + StateBroadcast> World<T> {
                     plan,
                 }) if e == episode
                     && self.rounds.awaiting.is_some_and(|(m, s, _)| (m, s) == (module, step))
-                    && self.rounds.answer.is_none()
                     // as many rounds as are left, up to the horizon
                     && plan.as_slice().len()
                         == self.rounds.horizon.min(self.cfg.steps.saturating_sub(step)) as usize =>
                 {
-                    self.rounds.answer = Some(Answer::Plan(plan));
-                    return Ok(LookEnd::Answered);
+                    return Ok(LookEnd::Answered(Answer::Plan(plan)));
                 }
                 other => {
                     refuse!(self, ?other, "request refused: not the plan awaited");
@@ -373,8 +378,8 @@ impl<T: Transport + StateBroadcast> World<T> {
             Incoming::Ctrl(bytes)
                 if direction_of(&bytes) == Some(Direction::AgentToWorld as u8) =>
             {
-                if self.take_table(from, &bytes, episode) {
-                    return Ok(LookEnd::Answered);
+                if let Some(t) = self.take_table(from, &bytes, episode) {
+                    return Ok(LookEnd::Answered(Answer::Table(t)));
                 }
             }
             Incoming::Ctrl(_) if !self.sent_by_the_coordinator(from) => {}
@@ -392,15 +397,15 @@ impl<T: Transport + StateBroadcast> World<T> {
         Ok(LookEnd::Waiting)
     }
 
-    /// An agent's table (from `sender`): taken as the awaited answer if it is one (its
-    /// sender's, for the look awaited, in rounds that allow tables, well formed, planning
-    /// the looked-at view); refused and counted else.
-    fn take_table(&mut self, sender: Peer, bytes: &[u8], episode: u32) -> bool {
+    /// An agent's table (from `sender`), if it is the awaited answer (its sender's, for
+    /// the look awaited, in rounds that allow tables, well formed, planning the looked-at
+    /// view); refused and counted else.
+    fn take_table(&mut self, sender: Peer, bytes: &[u8], episode: u32) -> Option<Table> {
         let t: Table = match decode(Direction::AgentToWorld, bytes) {
             Ok(t) => t,
             Err(e) => {
                 refuse!(self, ?sender, error = %e, "table refused: it does not decode");
-                return false;
+                return None;
             }
         };
         let Some((m, s, view)) = self.rounds.awaiting else {
@@ -410,12 +415,12 @@ impl<T: Transport + StateBroadcast> World<T> {
                 module = t.module,
                 "table refused: no look awaits it"
             );
-            return false;
+            return None;
         };
         let rounds = TABLE_ROUNDS.min(self.cfg.steps.saturating_sub(s));
         let why = if sender != Peer::Agent(t.module) {
             Some("its sender is not that module's agent".to_string())
-        } else if (t.module, t.episode, t.from) != (m, episode, s) || self.rounds.answer.is_some() {
+        } else if (t.module, t.episode, t.from) != (m, episode, s) {
             Some("not the answer to the look awaited".to_string())
         } else if !self.rounds.tables {
             Some("these rounds take no table".to_string())
@@ -437,10 +442,9 @@ impl<T: Transport + StateBroadcast> World<T> {
                 step = t.from,
                 "table refused: {why}"
             );
-            return false;
+            return None;
         }
-        self.rounds.answer = Some(Answer::Table(t));
-        true
+        Some(t)
     }
 
     /// Logs what the synchronous rounds cost over the run.
