@@ -40,6 +40,24 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+/// A table being written as CSV (a field is quoted where it must be: a group name holds
+/// commas).
+struct Table(csv::Writer<Vec<u8>>);
+
+impl Table {
+    fn new(header: &str) -> Table {
+        let mut t = Table(csv::Writer::from_writer(Vec::new()));
+        // The header's names are plain words: written as they are.
+        let _ = t.0.write_record(header.split(','));
+        t
+    }
+
+    fn row<S: AsRef<str>>(&mut self, fields: impl IntoIterator<Item = S>) -> Result<()> {
+        let fields: Vec<String> = fields.into_iter().map(|f| f.as_ref().to_owned()).collect();
+        Ok(self.0.write_record(&fields)?)
+    }
+}
+
 /// One row of a CSV, by column name.
 #[derive(Clone, Debug)]
 struct Row(BTreeMap<String, String>);
@@ -150,10 +168,12 @@ struct Out {
 }
 
 impl Out {
-    fn write(&mut self, name: &str, text: &str) -> Result<()> {
+    fn write(&mut self, name: &str, table: Table) -> Result<()> {
+        let bytes = table.0.into_inner().context("a table's CSV")?;
+        let text = String::from_utf8(bytes).context("a table's CSV")?;
         let path = self.dir.join(name);
         let tmp = self.dir.join(format!(".{name}.tmp"));
-        std::fs::write(&tmp, text).with_context(|| format!("write {}", tmp.display()))?;
+        std::fs::write(&tmp, &text).with_context(|| format!("write {}", tmp.display()))?;
         std::fs::rename(&tmp, &path).with_context(|| format!("rename to {}", path.display()))?;
         let _ = writeln!(self.report, "== {name}\n{text}");
         Ok(())
@@ -161,7 +181,7 @@ impl Out {
 }
 
 fn km_medians(root: &Path, out: &mut Out) -> Result<()> {
-    let mut t = String::from("experiment,condition,group,runs,reached,km_median,ci_lo,ci_hi\n");
+    let mut t = Table::new("experiment,condition,group,runs,reached,km_median,ci_lo,ci_hi");
     for dir in experiments(root)? {
         let name = dir
             .file_name()
@@ -174,24 +194,26 @@ fn km_medians(root: &Path, out: &mut Out) -> Result<()> {
                 .collect::<Result<_>>()?;
             let (m, lo, hi) = median_ci(&obs);
             let reached = obs.iter().filter(|o| o.1).count();
-            let _ = writeln!(
-                t,
-                "{name},{c},\"{g}\",{},{reached},{},{},{}",
-                obs.len(),
+            t.row([
+                name.clone(),
+                c,
+                g,
+                obs.len().to_string(),
+                reached.to_string(),
                 fmt_opt(m),
                 fmt_opt(lo),
-                fmt_opt(hi)
-            );
+                fmt_opt(hi),
+            ])?;
         }
     }
-    out.write("km-medians.csv", &t)
+    out.write("km-medians.csv", t)
 }
 
 /// Duplicate conditions of each experiment: (experiment, condition, the earlier
 /// condition it repeats).
 fn duplicates(root: &Path, out: &mut Out) -> Result<Vec<(String, String, String)>> {
     let mut found = Vec::new();
-    let mut t = String::from("experiment,group,condition,same_runs_as\n");
+    let mut t = Table::new("experiment,group,condition,same_runs_as");
     for dir in experiments(root)? {
         let name = dir
             .file_name()
@@ -203,12 +225,12 @@ fn duplicates(root: &Path, out: &mut Out) -> Result<Vec<(String, String, String)
                 .iter()
                 .find(|(_, g2, r2)| g2 == g && fingerprint(r2) == f)
             {
-                let _ = writeln!(t, "{name},\"{g}\",{c},{first}");
+                t.row([&name, g, c, first])?;
                 found.push((name.clone(), c.clone(), first.clone()));
             }
         }
     }
-    out.write("duplicates.csv", &t)?;
+    out.write("duplicates.csv", t)?;
     Ok(found)
 }
 
@@ -249,8 +271,8 @@ fn tests_of(root: &Path, exp: &str) -> Result<Vec<Row>> {
 }
 
 fn holm_dedup(root: &Path, dups: &[(String, String, String)], out: &mut Out) -> Result<()> {
-    let mut t = String::from(
-        "experiment,group,metric,test,a,b,p,holm_p_committed,family_committed,holm_p_dedup,family_dedup\n",
+    let mut t = Table::new(
+        "experiment,group,metric,test,a,b,p,holm_p_committed,family_committed,holm_p_dedup,family_dedup",
     );
     for exp in ["igaps-6", "igaps-10"] {
         let rows = tests_of(root, exp)?;
@@ -259,26 +281,29 @@ fn holm_dedup(root: &Path, dups: &[(String, String, String)], out: &mut Out) -> 
             !(dup(r.get("a").unwrap_or("")) || dup(r.get("b").unwrap_or("")))
         })?;
         for (r, h, n) in again {
-            let _ = writeln!(
-                t,
-                "{exp},\"{}\",{},{},{},{},{},{},{},{h:.3e},{n}",
-                r.get("group")?,
-                r.get("metric")?,
-                r.get("test")?,
-                r.get("a")?,
-                r.get("b")?,
-                r.get("p")?,
-                r.get("holm_p")?,
-                r.get("family_size")?,
-            );
+            let mut fields = vec![exp.to_string()];
+            for k in [
+                "group",
+                "metric",
+                "test",
+                "a",
+                "b",
+                "p",
+                "holm_p",
+                "family_size",
+            ] {
+                fields.push(r.get(k)?.to_string());
+            }
+            fields.extend([format!("{h:.3e}"), n.to_string()]);
+            t.row(fields)?;
         }
     }
-    out.write("holm-dedup.csv", &t)
+    out.write("holm-dedup.csv", t)
 }
 
 fn recount(root: &Path, out: &mut Out) -> Result<()> {
-    let mut t = String::from(
-        "experiment,modules,gaps_median,igaps_median_all_episodes,igaps_median_from_last_stage,igaps_from_last_stage_ci_lo,igaps_from_last_stage_ci_hi,mean_last_stage_start,log_rank_p_all,log_rank_p_from_last_stage,recount_earlier\n",
+    let mut t = Table::new(
+        "experiment,modules,gaps_median,igaps_median_all_episodes,igaps_median_from_last_stage,igaps_from_last_stage_ci_lo,igaps_from_last_stage_ci_hi,mean_last_stage_start,log_rank_p_all,log_rank_p_from_last_stage,recount_earlier",
     );
     let mut sets: Vec<(&str, u32)> = [4, 6, 8, 10, 12, 15, 20]
         .iter()
@@ -324,18 +349,21 @@ fn recount(root: &Path, out: &mut Out) -> Result<()> {
             (Some(a), Some(b)) => (a < b).to_string(),
             _ => "undefined".into(),
         };
-        let _ = writeln!(
-            t,
-            "{exp},{n},{},{},{},{},{},{:.0},{p_all:.3e},{p_re:.3e},{earlier}",
+        t.row([
+            exp.to_string(),
+            n.to_string(),
             fmt_opt(mg),
             fmt_opt(mi),
             fmt_opt(mr),
             fmt_opt(lo),
             fmt_opt(hi),
-            mean(&starts)
-        );
+            format!("{:.0}", mean(&starts)),
+            format!("{p_all:.3e}"),
+            format!("{p_re:.3e}"),
+            earlier,
+        ])?;
     }
-    out.write("igaps-recount.csv", &t)
+    out.write("igaps-recount.csv", t)
 }
 
 fn size_sweep(root: &Path, out: &mut Out) -> Result<()> {
@@ -345,7 +373,9 @@ fn size_sweep(root: &Path, out: &mut Out) -> Result<()> {
             .into_iter()
             .filter(|r| r.get("group").map(|g| g == "70 modules").unwrap_or(false)),
     );
-    let mut t = String::from("experiment,group,metric,test,a,b,p,holm_p_own_family,own_family,holm_p_sweep,sweep_family\n");
+    let mut t = Table::new(
+        "experiment,group,metric,test,a,b,p,holm_p_own_family,own_family,holm_p_sweep,sweep_family",
+    );
     // One family over both experiments: the experiment is not part of its key.
     for r in &mut rows {
         r.0.insert("experiment".into(), String::new());
@@ -365,21 +395,23 @@ fn size_sweep(root: &Path, out: &mut Out) -> Result<()> {
                 .map(|t| t == "log-rank" || t == "welch")
                 .unwrap_or(false)
     })? {
-        let _ = writeln!(
-            t,
-            "{},{},{},{},{},{},{},{},{},{h:.3e},{n}",
-            src(&r),
-            r.get("group")?,
-            r.get("metric")?,
-            r.get("test")?,
-            r.get("a")?,
-            r.get("b")?,
-            r.get("p")?,
-            r.get("holm_p")?,
-            r.get("family_size")?,
-        );
+        let mut fields = vec![src(&r).to_string()];
+        for k in [
+            "group",
+            "metric",
+            "test",
+            "a",
+            "b",
+            "p",
+            "holm_p",
+            "family_size",
+        ] {
+            fields.push(r.get(k)?.to_string());
+        }
+        fields.extend([format!("{h:.3e}"), n.to_string()]);
+        t.row(fields)?;
     }
-    out.write("size-sweep-family.csv", &t)
+    out.write("size-sweep-family.csv", t)
 }
 
 /// TOST with Welch's standard error: the 90 % interval of mean(b) - mean(a) and the
@@ -405,8 +437,8 @@ fn agreement_tost(root: &Path, out: &mut Out) -> Result<()> {
             .map(|r| r.f64(k).map(f))
             .collect()
     };
-    let mut t = String::from(
-        "comparison,metric,scale,margin,mean_pooled,mean_agreement,difference,ci90_lo,ci90_hi,tost_p,equivalent_at_5pct\n",
+    let mut t = Table::new(
+        "comparison,metric,scale,margin,mean_pooled,mean_agreement,difference,ci90_lo,ci90_hi,tost_p,equivalent_at_5pct",
     );
     for c in ["agree-experience-k64-6", "agree-experience-k16-6"] {
         for r in rows.iter().filter(|r| {
@@ -422,26 +454,39 @@ fn agreement_tost(root: &Path, out: &mut Out) -> Result<()> {
         let la = col(c, "level_episodes", &f64::ln)?;
         let m = 1.25f64.ln();
         let (d, lo, hi, p) = tost(&lp, &la, m);
-        let _ = writeln!(
-            t,
-            "{c} vs pooled-6,time_to_level,log episodes,+-ln 1.25,{:.4},{:.4},{d:.4},{lo:.4},{hi:.4},{p:.3e},{}",
-            mean(&lp),
-            mean(&la),
-            p < 0.05
-        );
+        let comparison = format!("{c} vs pooled-6");
+        t.row([
+            comparison.clone(),
+            "time_to_level".into(),
+            "log episodes".into(),
+            "+-ln 1.25".into(),
+            format!("{:.4}", mean(&lp)),
+            format!("{:.4}", mean(&la)),
+            format!("{d:.4}"),
+            format!("{lo:.4}"),
+            format!("{hi:.4}"),
+            format!("{p:.3e}"),
+            (p < 0.05).to_string(),
+        ])?;
         let fp = col("pooled-6", "final_level", &|x| x)?;
         let fa = col(c, "final_level", &|x| x)?;
         let margin = 0.1 * mean(&fp);
         let (d, lo, hi, p) = tost(&fp, &fa, margin);
-        let _ = writeln!(
-            t,
-            "{c} vs pooled-6,final_reward,cells,+-{margin:.3} (10 % of pooled),{:.4},{:.4},{d:.4},{lo:.4},{hi:.4},{p:.3e},{}",
-            mean(&fp),
-            mean(&fa),
-            p < 0.05
-        );
+        t.row([
+            comparison,
+            "final_reward".into(),
+            "cells".into(),
+            format!("+-{margin:.3} (10 % of pooled)"),
+            format!("{:.4}", mean(&fp)),
+            format!("{:.4}", mean(&fa)),
+            format!("{d:.4}"),
+            format!("{lo:.4}"),
+            format!("{hi:.4}"),
+            format!("{p:.3e}"),
+            (p < 0.05).to_string(),
+        ])?;
     }
-    out.write("agreement-tost.csv", &t)
+    out.write("agreement-tost.csv", t)
 }
 
 /// Welch's t test of two samples: (difference a - b, its standard error, p two-sided).
@@ -478,8 +523,8 @@ fn remedies(root: &Path, out: &mut Out) -> Result<()> {
     };
     let z = |q: f64| Normal::new(0.0, 1.0).map_or(f64::NAN, |n| n.inverse_cdf(q));
     let (z975, z80) = (z(0.975), z(0.8));
-    let mut t = String::from(
-        "condition,label,modules,runs,final_mean,final_se,reference_policy,reference,reference_in_run,share,share_lo,share_hi,diff_vs_gaps,p_vs_gaps,mdd80_vs_gaps,km_median_from_start,km_median_from_last_stage,mean_last_stage_start\n",
+    let mut t = Table::new(
+        "condition,label,modules,runs,final_mean,final_se,reference_policy,reference,reference_in_run,share,share_lo,share_hi,diff_vs_gaps,p_vs_gaps,mdd80_vs_gaps,km_median_from_start,km_median_from_last_stage,mean_last_stage_start",
     );
     let finals =
         |rows: &[Row]| -> Result<Vec<f64>> { rows.iter().map(|r| r.f64("final_level")).collect() };
@@ -518,20 +563,29 @@ fn remedies(root: &Path, out: &mut Out) -> Result<()> {
             .map(|r| r.f64("target_from"))
             .collect::<Result<_>>()?;
         let label = rows[0].get("label")?;
-        let _ = writeln!(
-            t,
-            "{c},\"{label}\",{n},{},{m:.4},{se:.4},{reference_policy},{reference:.4},{in_run:.4},{:.4},{:.4},{:.4},{d:.4},{p:.3e},{:.4},{},{},{:.0}",
-            f.len(),
-            m / reference,
-            (m - z975 * se) / reference,
-            (m + z975 * se) / reference,
-            (z975 + z80) * dse,
+        let f4 = |x: f64| format!("{x:.4}");
+        t.row([
+            c.clone(),
+            label.to_string(),
+            n.to_string(),
+            f.len().to_string(),
+            f4(m),
+            f4(se),
+            reference_policy,
+            f4(reference),
+            f4(in_run),
+            f4(m / reference),
+            f4((m - z975 * se) / reference),
+            f4((m + z975 * se) / reference),
+            f4(d),
+            format!("{p:.3e}"),
+            f4((z975 + z80) * dse),
             km(false)?,
             if staged { km(true)? } else { String::new() },
-            mean(&starts),
-        );
+            format!("{:.0}", mean(&starts)),
+        ])?;
     }
-    out.write("remedies-shares.csv", &t)
+    out.write("remedies-shares.csv", t)
 }
 
 fn main() -> Result<()> {
