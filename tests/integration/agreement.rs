@@ -42,7 +42,8 @@ fn igaps_by_agreement_on_threads_equals_the_engine() {
 
 /// The coordinator sends no learning message; the agents' agreement messages are those
 /// the engine counts (K rounds x the sum of the final lattice's degrees, per episode),
-/// and pooled learning's coordinator sends two per agent and episode.
+/// and pooled learning's coordinator sends one per agent and episode (`PooledUpdate`: the
+/// world's `Played` ends the episode for a pooled learner, no `EpisodeEnd`).
 #[test]
 fn in_agreement_the_coordinator_carries_no_learning_message() {
     let s = Scratch::new("agree-msgs");
@@ -62,7 +63,7 @@ fn in_agreement_the_coordinator_carries_no_learning_message() {
     let pooled = config("--modules 6 --episodes 3 --steps 20 --seed 8");
     threads(&pooled, &s.join("pooled"), &options(), &[]).expect("pooled on threads");
     for r in messages(&s.join("pooled")) {
-        assert_eq!(&r[1..5], &[12, 6, 0, 0]);
+        assert_eq!(&r[1..5], &[6, 6, 0, 0]);
     }
 }
 

@@ -55,17 +55,22 @@ impl<T: Transport> Agent<T> {
     /// Learns from episode `episode`'s counters (settled) and its `reward`: pooled learners
     /// send them to the coordinator, the others update.
     pub(super) fn learn(&mut self, episode: u32, reward: f64) -> Result<(), AgentError> {
-        let counts = self.learner.episode_counts();
         if self.cfg.learning == Learning::Pooled {
-            Ok(self.tell_coordinator(&AgentToCoordinator::Counts {
-                module: self.me,
-                episode,
-                counts: counts.to_wire(),
-            })?)
-        } else {
-            self.learner.update(&counts, reward);
-            self.send_updated(episode)
+            return self.send_counts(episode);
         }
+        let counts = self.learner.episode_counts();
+        self.learner.update(&counts, reward);
+        self.send_updated(episode)
+    }
+
+    /// A pooled learner's counters of episode `episode` (settled), to the coordinator.
+    pub(super) fn send_counts(&mut self, episode: u32) -> Result<(), AgentError> {
+        let counts = self.learner.episode_counts().to_wire();
+        Ok(self.tell_coordinator(&AgentToCoordinator::Counts {
+            module: self.me,
+            episode,
+            counts,
+        })?)
     }
 
     /// I applied the update of `episode`.

@@ -15,12 +15,14 @@
 //! looked-at view, for up to [`TABLE_ROUNDS`] rounds. The world then looks again only at a
 //! view the agent never saw, and tells the agent at the episode's end which view it had at
 //! each round (`Played`, straight from the world): the agent counts, for each round, its
-//! choice under that view with that round's draw, once both the `Played` and the
-//! coordinator's `EpisodeEnd` are there (in either order: no order holds between two
-//! senders). Learning by agreement (whose episode ends without an `EpisodeEnd`) plans view
-//! by view: the world allows it no table.
+//! choice under that view with that round's draw. A pooled learner then sends its
+//! counters (no `EpisodeEnd` comes to it); an independent one, which learns from the
+//! reward, does so once both the `Played` and the coordinator's `EpisodeEnd` are there
+//! (in either order: no order holds between two senders). Learning by agreement (whose
+//! episode ends without an `EpisodeEnd`) plans view by view: the world allows it no table.
 
 use super::{Agent, AgentError};
+use shared::config::Learning;
 use shared::messages::agent_to_world::{AgentToWorld, Plan, Table};
 use shared::messages::world_to_agent::Played;
 use shared::messages::{decode, encode, Direction, NO_TURN, TABLE_MAX_ACTIONS, TABLE_ROUNDS};
@@ -180,6 +182,15 @@ impl<T: Transport> Agent<T> {
             self.settle_rounds();
             return self.learn(episode, reward);
         }
+        if self.cfg.learning == Learning::Pooled {
+            // The world's `Played` ends a pooled learner's episode: its counters went then.
+            tracing::warn!(
+                module = self.me,
+                episode,
+                "an EpisodeEnd after a table; ignored"
+            );
+            return Ok(());
+        }
         match self.rounds.played.take() {
             Some(p) if p.episode == episode => {
                 self.settle_played(&p.views);
@@ -192,8 +203,9 @@ impl<T: Transport> Agent<T> {
         }
     }
 
-    /// The world's report of the views played (control, from `from`): kept for the
-    /// episode's end, or taken now if its `EpisodeEnd` came first.
+    /// The world's report of the views played (control, from `from`): a pooled learner
+    /// counts and sends its counters now; an independent one keeps it for the episode's
+    /// end, or takes it now if its `EpisodeEnd` came first.
     pub(super) fn on_played(&mut self, from: Peer, bytes: &[u8]) -> Result<(), AgentError> {
         let p = match decode::<Played>(Direction::WorldToAgent, bytes) {
             Ok(p) if from == Peer::World && p.module == self.me => p,
@@ -203,6 +215,18 @@ impl<T: Transport> Agent<T> {
                 return Ok(());
             }
         };
+        if self.cfg.learning == Learning::Pooled {
+            if self.rounds.tabled_in != Some(p.episode) {
+                tracing::warn!(
+                    module = self.me,
+                    episode = p.episode,
+                    "a report of views without a table; ignored"
+                );
+                return Ok(());
+            }
+            self.settle_played(&p.views);
+            return self.send_counts(p.episode);
+        }
         match self.rounds.end_due {
             Some((episode, reward)) if episode == p.episode => {
                 self.rounds.end_due = None;
@@ -257,16 +281,20 @@ impl<T: Transport> Agent<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use shared::messages::agent_to_coordinator::AgentToCoordinator;
+    use shared::messages::coordinator_to_agent::WireCounts;
 
-    /// One episode of one module in planned rounds with a table, the world reporting
-    /// `views`; with `played_first` its `Played` comes before the coordinator's
-    /// `EpisodeEnd`, else after it (and after a report in the world's name from the
-    /// coordinator, which the agent ignores). The counters the agent then sends (pooled
-    /// learning, the default).
-    fn one_tabled_episode(played_first: bool, views: &[u16]) -> WireCounts {
+    /// One episode of one module learning `learning` in planned rounds with a table, the
+    /// world reporting `views`; with `played_first` its `Played` comes before the
+    /// coordinator's `EpisodeEnd`, else after it (and after a report in the world's name
+    /// from the coordinator, which the agent ignores). What the agent then sends.
+    fn one_tabled_episode(
+        learning: Learning,
+        played_first: bool,
+        views: &[u16],
+    ) -> AgentToCoordinator {
         use super::super::AgentOptions;
         use shared::config::RunConfig;
-        use shared::messages::agent_to_coordinator::AgentToCoordinator;
         use shared::messages::coordinator_to_agent::CoordinatorToAgent;
         use shared::messages::world_to_agent::WorldToAgent;
         use shared::messages::PLAN_ROUNDS;
@@ -275,6 +303,7 @@ mod tests {
 
         let mut cfg = RunConfig::default();
         cfg.steps = 4;
+        cfg.learning = learning;
         let layout = shared::messages::layout_for("played", 1, &cfg);
         let hub = MemoryHub::new(&layout).unwrap();
         let (mut world, mut coord) = (
@@ -332,35 +361,54 @@ mod tests {
             );
             world.send_ctrl(Peer::Agent(0), &played).unwrap();
         }
-        let sent = decode(Direction::AgentToCoordinator, &next(&mut coord).unwrap());
-        let Ok(AgentToCoordinator::Counts { counts, .. }) = sent else {
-            panic!("not the episode's counters: {sent:?}");
-        };
+        let sent = decode(Direction::AgentToCoordinator, &next(&mut coord).unwrap()).unwrap();
         let stop = encode(Direction::CoordinatorToAgent, &CoordinatorToAgent::Shutdown);
         coord.send_ctrl(Peer::Agent(0), &stop).unwrap();
         run.join().unwrap().unwrap();
-        counts
+        sent
     }
 
-    use shared::messages::coordinator_to_agent::WireCounts;
+    fn counts(m: AgentToCoordinator) -> WireCounts {
+        match m {
+            AgentToCoordinator::Counts { counts, .. } => counts,
+            other => panic!("not the episode's counters: {other:?}"),
+        }
+    }
+
+    fn checksum(m: AgentToCoordinator) -> u64 {
+        match m {
+            AgentToCoordinator::Updated { checksum, .. } => checksum,
+            other => panic!("not an update: {other:?}"),
+        }
+    }
 
     #[test]
     fn the_views_played_and_the_episode_end_are_taken_in_either_order() {
         let views = [5, 5, NO_TURN, 5];
-        let first = one_tabled_episode(true, &views);
-        assert_eq!(first, one_tabled_episode(false, &views));
+        // Pooled: the world's report alone ends the episode (an EpisodeEnd is ignored).
+        let first = counts(one_tabled_episode(Learning::Pooled, true, &views));
+        assert_eq!(
+            first,
+            counts(one_tabled_episode(Learning::Pooled, false, &views))
+        );
         assert_eq!(first.obs, [5]);
         assert_eq!(
             first.counts.iter().sum::<u32>(),
             3,
             "the three turns reported"
         );
-        let none = one_tabled_episode(true, &[NO_TURN; 4]);
+        let none = counts(one_tabled_episode(Learning::Pooled, true, &[NO_TURN; 4]));
         assert_eq!(
             none.counts.iter().sum::<u32>(),
             0,
             "no turn reported, none counted"
         );
+        // Independent: the update needs both, in either order.
+        let independent = |first, views: &[u16]| {
+            checksum(one_tabled_episode(Learning::Independent, first, views))
+        };
+        assert_eq!(independent(true, &views), independent(false, &views));
+        assert_ne!(independent(true, &views), independent(true, &[NO_TURN; 4]));
     }
 
     #[test]

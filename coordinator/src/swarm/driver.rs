@@ -102,9 +102,18 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
     /// coordinator's watch yet: the transport can know first); any other failure is
     /// returned once all were tried.
     pub(super) fn tell_agents(&mut self, msg: &CoordinatorToAgent) -> Result<()> {
+        self.tell_agents_but(msg, &[])
+    }
+
+    /// As [`Driver::tell_agents`], to the living agents not in `except` (sorted).
+    pub(super) fn tell_agents_but(
+        &mut self,
+        msg: &CoordinatorToAgent,
+        except: &[u32],
+    ) -> Result<()> {
         let bytes = encode(Direction::CoordinatorToAgent, msg);
         let mut first_failure = None;
-        for (i, e) in self.send_to_living(&bytes) {
+        for (i, e) in self.send_to_living(&bytes, except) {
             if e.is_absent_peer() {
                 self.gone(i, &format!("its endpoint was gone ({e})"))?;
             } else {
@@ -122,14 +131,18 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
     /// end, or before a world-server restart, an agent already gone is no failure).
     pub(super) fn shutdown_agents(&mut self) {
         let bytes = encode(Direction::CoordinatorToAgent, &CoordinatorToAgent::Shutdown);
-        for (i, e) in self.send_to_living(&bytes) {
+        for (i, e) in self.send_to_living(&bytes, &[]) {
             tracing::debug!(module = i, error = %e, "shutdown not delivered to agent {i}");
         }
     }
 
-    /// Sends every living agent the bytes `bytes`; the sends that failed.
-    fn send_to_living(&mut self, bytes: &[u8]) -> Vec<(u32, TransportError)> {
-        let living: Vec<u32> = self.living().collect();
+    /// Sends every living agent not in `except` (sorted) the bytes `bytes`; the sends
+    /// that failed.
+    fn send_to_living(&mut self, bytes: &[u8], except: &[u32]) -> Vec<(u32, TransportError)> {
+        let living: Vec<u32> = self
+            .living()
+            .filter(|i| except.binary_search(i).is_err())
+            .collect();
         living
             .into_iter()
             .filter_map(|i| {

@@ -2,7 +2,9 @@
 //! `EpisodeDone`), the agents learn from its reward (`EpisodeEnd`; pooled: `Counts`, the
 //! sum back in `PooledUpdate`; then `Updated`; learning by agreement: nothing from the
 //! coordinator, the agents agree among themselves and answer `Agreed`), and the
-//! accounting is checked.
+//! accounting is checked. Pooled learners that the world told what they played
+//! (`EpisodeDone::played`: planned rounds with tables) send their `Counts` on the world's
+//! word, without an `EpisodeEnd`, perhaps before the world's report reaches us.
 
 use super::driver::Driver;
 use super::failures::world_saw_gone;
@@ -32,11 +34,19 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
             beta,
         })?;
         // Learning by agreement: agents that finish their agreement before the world's
-        // report reaches us answer early.
+        // report reaches us answer early; so may pooled learners' counters.
         let mut early: Vec<(u32, Answer)> = Vec::new();
+        let mut early_counts: Vec<(u32, SparseCounts)> = Vec::new();
         let done = loop {
             match self.next("the world to finish the episode")? {
                 Up::World(WorldToCoordinator::EpisodeDone(done)) => break done,
+                Up::Agent(AgentToCoordinator::Counts {
+                    module,
+                    episode,
+                    counts,
+                }) if episode == e && cfg.learning == Learning::Pooled => {
+                    early_counts.push((module, SparseCounts::from_wire(counts)))
+                }
                 Up::Agent(m @ AgentToCoordinator::Agreed { .. }) => match agreed(m, e) {
                     Ok(v) if !early.iter().any(|x| x.0 == v.0) => early.push(v),
                     Ok(_) => {}
@@ -90,12 +100,25 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
         } else {
             self.baseline.advantage(0, reward)
         };
+        // Pooled learners the world told what they played need no EpisodeEnd.
+        let told: &[u32] = if cfg.learning == Learning::Pooled {
+            &done.played
+        } else {
+            &[]
+        };
         if cfg.learning != Learning::Agreement {
-            traffic.coordinator_learning += self.living().count() as u64;
-            self.tell_episode_end(e, learn_from)?;
+            let living = self.living().count();
+            let told_living = told
+                .iter()
+                .filter(|&&i| i < self.roster.n && !self.is_dead(i));
+            traffic.coordinator_learning += (living - told_living.count()) as u64;
+            self.tell_episode_end(e, learn_from, told)?;
         }
         if cfg.learning == Learning::Pooled {
-            let parts = self.collect("the agents' counters", |m| match m {
+            let waiting: Vec<u32> = (0..self.roster.n)
+                .filter(|i| !early_counts.iter().any(|x| x.0 == *i))
+                .collect();
+            let mut parts = self.collect_from(&waiting, "the agents' counters", |m| match m {
                 AgentToCoordinator::Counts {
                     module,
                     episode,
@@ -103,6 +126,11 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
                 } if episode == e => Ok((module, SparseCounts::from_wire(counts))),
                 other => Err(other),
             })?;
+            for (i, c) in early_counts {
+                if i < self.roster.n && !self.is_dead(i) {
+                    parts[i as usize].get_or_insert(c);
+                }
+            }
             let obs = cfg.observation.count();
             let sum = SparseCounts::sum(parts.iter().flatten(), obs, cfg.actions.count());
             traffic.counts_to_coordinator += parts.iter().flatten().count() as u64;
@@ -212,8 +240,9 @@ fn agreed(m: AgentToCoordinator, e: u32) -> std::result::Result<(u32, Answer), A
 }
 
 impl<T: Transport, N: Nodes> Driver<T, N> {
-    /// Every living agent hears that episode `e` ended with `reward`.
-    fn tell_episode_end(&mut self, e: u32, reward: f64) -> Result<()> {
-        self.tell_agents(&CoordinatorToAgent::EpisodeEnd { episode: e, reward })
+    /// Every living agent not in `told` (sorted) hears that episode `e` ended with
+    /// `reward`.
+    fn tell_episode_end(&mut self, e: u32, reward: f64, told: &[u32]) -> Result<()> {
+        self.tell_agents_but(&CoordinatorToAgent::EpisodeEnd { episode: e, reward }, told)
     }
 }

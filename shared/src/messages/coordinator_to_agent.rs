@@ -15,8 +15,10 @@ pub enum CoordinatorToAgent {
     /// Answer to the agent's `Hello`.
     Welcome,
     /// The episode ended with this reward. Independent learners update from their own
-    /// counters and answer `Updated`; pooled learners answer `Counts`. An agent that
-    /// answered a look with a table counts its turns from the world's `Played` first.
+    /// counters and answer `Updated`; pooled learners answer `Counts` (those the world
+    /// told what they played, `Played`, answered it so and hear no `EpisodeEnd`). An
+    /// independent agent that answered a look with a table counts its turns from the
+    /// world's `Played` first.
     EpisodeEnd { episode: u32, reward: f64 },
     /// Pooled learning: the sum of every module's counters; apply the update with it.
     PooledUpdate {

@@ -6,9 +6,11 @@ use serde::{Deserialize, Serialize};
 
 /// Planned rounds with tables, at the episode's end: the view module `module` had at each
 /// round of `episode` as the world played it (`messages::NO_TURN` where it had no turn).
-/// Sent to every module the world asked for a table in the episode, before the world's
-/// `EpisodeDone`; the agent counts its turns from it (control: it is as long as the
-/// episode).
+/// Sent to every living module the world asked for a table in the episode, right after
+/// the world's `EpisodeDone` (which lists them); the agent counts its turns from it
+/// (control: it is as long as the episode). A pooled learner then sends its counters at
+/// once (the episode's end for it); an independent one waits for the coordinator's
+/// `EpisodeEnd` and its reward too, whichever comes first.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Played {
     pub module: u32,

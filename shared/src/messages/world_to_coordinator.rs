@@ -24,6 +24,10 @@ pub struct EpisodeDone {
     /// Synchronous: the looks at a module whose plan still covered the round (its view
     /// had changed).
     pub rechecks: u64,
+    /// Planned rounds with tables: the modules the world tells what they played
+    /// (`Played`, sent right after this report), in increasing order. Their agents, if
+    /// they learn pooled, send their counters on it, without an `EpisodeEnd`.
+    pub played: Vec<u32>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -221,7 +221,9 @@ impl<T: Transport + StateBroadcast> World<T> {
                             beta,
                         } => {
                             let done = self.episode(episode, modules, beta)?;
+                            let played = done.played.clone();
                             self.tell_coordinator(&WorldToCoordinator::EpisodeDone(done))?;
+                            self.tell_played(episode, &played)?;
                         }
                         CoordinatorToWorld::Shutdown => {
                             self.summarize_refusals(None);
@@ -294,6 +296,7 @@ impl<T: Transport + StateBroadcast> World<T> {
             refused: self.refused,
             turn_frames: self.rounds.stats.frames - before.frames,
             rechecks: self.rounds.stats.rechecks - before.rechecks,
+            played: self.to_tell_played(),
         })
     }
 

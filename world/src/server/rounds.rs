@@ -243,29 +243,35 @@ impl<T: Transport + StateBroadcast> World<T> {
                     }
                     self.publish(episode, step)
                 }
-                Turn::EpisodeEnd => return self.tell_played(episode),
+                Turn::EpisodeEnd => return Ok(()),
             }
         }
     }
 
-    /// Tells each module asked for a table what it played at each round of `episode`
-    /// (before the episode's `EpisodeDone`, so it comes first where the transport keeps
-    /// that order; the agent waits for it where it does not).
-    fn tell_played(&mut self, episode: u32) -> Result<(), WorldError> {
+    /// The modules to tell what they played in the episode just over: those asked for a
+    /// table and not inert since (a module made inert has no agent to tell: the
+    /// coordinator killed it, or its endpoint was gone). Listed in `EpisodeDone`.
+    pub(super) fn to_tell_played(&mut self) -> Vec<u32> {
+        let asked = std::mem::take(&mut self.rounds.asked);
+        (0..asked.len() as u32)
+            .filter(|&id| asked[id as usize] && !self.core.is_inert(id))
+            .collect()
+    }
+
+    /// Tells each module of `who` what it played at each round of `episode`, after the
+    /// episode's `EpisodeDone` (the coordinator's `EpisodeEnd`, where it sends one, goes
+    /// out meanwhile; the agent holds whichever comes first).
+    pub(super) fn tell_played(&mut self, episode: u32, who: &[u32]) -> Result<(), WorldError> {
         let steps = self.cfg.steps as usize;
-        for id in 0..self.rounds.asked.len() {
-            if !self.rounds.asked[id] {
-                continue;
-            }
+        for &id in who {
+            let i = id as usize;
             let played = Played {
-                module: id as u32,
+                module: id,
                 episode,
-                views: self.rounds.views[id * steps..(id + 1) * steps].to_vec(),
+                views: self.rounds.views[i * steps..(i + 1) * steps].to_vec(),
             };
             let bytes = encode(Direction::WorldToAgent, &played);
-            self.deliver(id as u32, episode, |t| {
-                t.send_ctrl(Peer::Agent(id as u32), &bytes)
-            })?;
+            self.deliver(id, episode, |t| t.send_ctrl(Peer::Agent(id), &bytes))?;
         }
         Ok(())
     }
