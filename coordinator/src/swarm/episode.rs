@@ -115,9 +115,7 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
             self.tell_episode_end(e, learn_from, told)?;
         }
         if cfg.learning == Learning::Pooled {
-            let waiting: Vec<u32> = (0..self.roster.n)
-                .filter(|i| !early_counts.iter().any(|x| x.0 == *i))
-                .collect();
+            let waiting = all_but(self.roster.n, early_counts.iter().map(|x| x.0));
             let mut parts = self.collect_from(&waiting, "the agents' counters", |m| match m {
                 AgentToCoordinator::Counts {
                     module,
@@ -141,9 +139,7 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
                 counts: sum.to_wire(),
             })?;
         }
-        let waiting: Vec<u32> = (0..self.roster.n)
-            .filter(|i| !early.iter().any(|x| x.0 == *i))
-            .collect();
+        let waiting = all_but(self.roster.n, early.iter().map(|x| x.0));
         let mut updates = self.collect_from(&waiting, "the agents' updates", |m| match m {
             AgentToCoordinator::Updated {
                 module,
@@ -204,6 +200,18 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
             failed: done.failed,
         })
     }
+}
+
+/// The modules `0..n` but those of `answered` (the ones that answered early), in
+/// increasing order.
+fn all_but(n: u32, answered: impl Iterator<Item = u32>) -> Vec<u32> {
+    let mut early = vec![false; n as usize];
+    for i in answered {
+        if let Some(e) = early.get_mut(i as usize) {
+            *e = true;
+        }
+    }
+    (0..n).filter(|&i| !early[i as usize]).collect()
 }
 
 /// An agent's answer at an episode's end: its parameters' checksum, its moves (async),
