@@ -296,7 +296,7 @@ impl<T: Transport + StateBroadcast> World<T> {
             refused: self.refused,
             turn_frames: self.rounds.stats.frames - before.frames,
             rechecks: self.rounds.stats.rechecks - before.rechecks,
-            played: self.to_tell_played(),
+            played: self.take_played_list(),
         })
     }
 

@@ -251,7 +251,7 @@ impl<T: Transport + StateBroadcast> World<T> {
     /// The modules to tell what they played in the episode just over: those asked for a
     /// table and not inert since (a module made inert has no agent to tell: the
     /// coordinator killed it, or its endpoint was gone). Listed in `EpisodeDone`.
-    pub(super) fn to_tell_played(&mut self) -> Vec<u32> {
+    pub(super) fn take_played_list(&mut self) -> Vec<u32> {
         let asked = std::mem::take(&mut self.rounds.asked);
         (0..asked.len() as u32)
             .filter(|&id| asked[id as usize] && !self.core.is_inert(id))
