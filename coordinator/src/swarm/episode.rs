@@ -101,6 +101,15 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
             self.baseline.advantage(0, reward)
         };
         // Pooled learners the world told what they played need no EpisodeEnd.
+        if done.played.windows(2).any(|w| w[0] >= w[1])
+            || done.played.last().is_some_and(|&i| i >= self.roster.n)
+        {
+            bail!(
+                "episode {e}: the world-server's list of the modules it told what they played \
+                 is not increasing below {} modules",
+                self.roster.n
+            );
+        }
         let told: &[u32] = if cfg.learning == Learning::Pooled {
             &done.played
         } else {
@@ -108,9 +117,7 @@ impl<T: Transport, N: Nodes> Driver<T, N> {
         };
         if cfg.learning != Learning::Agreement {
             let living = self.living().count();
-            let told_living = told
-                .iter()
-                .filter(|&&i| i < self.roster.n && !self.is_dead(i));
+            let told_living = told.iter().filter(|&&i| !self.is_dead(i));
             traffic.coordinator_learning += (living - told_living.count()) as u64;
             self.tell_episode_end(e, learn_from, told)?;
         }
