@@ -7,11 +7,14 @@ if ! command -v cargo >/dev/null 2>&1 && [ -f "$HOME/.cargo/env" ]; then
     # shellcheck disable=SC1091
     . "$HOME/.cargo/env"
 fi
-# The workspace's default members, as the README's build (`cargo build --release`): a
-# subset of its packages would unify its dependencies' features differently, so it would
-# rebuild, and then the README's build would rebuild again. Zenoh only when the caller's
-# options ask for it (`--transport zenoh`) or SRMR_ZENOH=1: the build with the `zenoh`
-# feature (README, "Modules on several machines").
+# The three binaries a swarm runs (coordinator, world-server, agent), out of the
+# workspace's default members: their dependencies' features are those of the README's
+# build (`cargo build --release`; checked: after that build, this one finds all 156 of its
+# units fresh), so neither rebuilds what the other built, and the main command skips the
+# test tools (fault-agent and its library: 34 s of a 3 min 57 s fresh build on 2 cores,
+# issue 22). Zenoh only when the caller's options ask for it (`--transport zenoh`) or
+# SRMR_ZENOH=1: the build with the `zenoh` feature (README, "Modules on several
+# machines"), of the default members or, with SRMR_ALL_TARGETS=1, of every target.
 srmr_features=()
 if [ "${SRMR_ZENOH:-0}" = 1 ]; then
     srmr_features=(--features zenoh)
@@ -29,6 +32,12 @@ fi
 # features (the integration tests' launch-script test, under .ci/run).
 if [ "${SRMR_ALL_TARGETS:-0}" = 1 ]; then
     srmr_features+=(--workspace --all-targets)
+elif [ ${#srmr_features[@]} = 0 ]; then
+    srmr_features=(--bin coordinator --bin world-server --bin agent)
+    # The tests' faulty peer, for a swarm that asks for one (`--agent-misbehave`).
+    for a in "$@"; do
+        case "$a" in --agent-misbehave|--agent-misbehave=*) srmr_features+=(--bin fault-agent) ;; esac
+    done
 fi
 # The variables cargo sets for a package's build or test process (CARGO_MANIFEST_DIR,
 # CARGO_PKG_NAME, ...) must not reach this build: some build scripts (ring's, under Zenoh)
