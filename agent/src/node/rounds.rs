@@ -176,7 +176,8 @@ impl<T: Transport> Agent<T> {
 
     /// Episode `episode` ended with `reward` (the coordinator's `EpisodeEnd`): its turns
     /// are counted and learnt from now, or, after a table, once the world's `Played` is
-    /// here too.
+    /// here too (an independent learner; a pooled one hears no `EpisodeEnd` after a table,
+    /// its episode ended at `Played`).
     pub(super) fn on_episode_end(&mut self, episode: u32, reward: f64) -> Result<(), AgentError> {
         if self.rounds.tabled_in != Some(episode) {
             self.settle_rounds();
