@@ -234,6 +234,26 @@ fn duplicates(root: &Path, out: &mut Out) -> Result<Vec<(String, String, String)
     Ok(found)
 }
 
+/// A test of a new family as a table's row: `first`, the test's committed fields, then its
+/// Holm-adjusted p `h` in a family of `n`.
+fn refamily_row(first: &str, r: &Row, h: f64, n: usize) -> Result<Vec<String>> {
+    let mut fields = vec![first.to_string()];
+    for k in [
+        "group",
+        "metric",
+        "test",
+        "a",
+        "b",
+        "p",
+        "holm_p",
+        "family_size",
+    ] {
+        fields.push(r.get(k)?.to_string());
+    }
+    fields.extend([format!("{h:.3e}"), n.to_string()]);
+    Ok(fields)
+}
+
 /// Holm again over each (metric, test) family of a tests.csv, keeping only the tests
 /// that `keep` accepts.
 fn refamily(rows: &[Row], keep: impl Fn(&Row) -> bool) -> Result<Vec<(Row, f64, usize)>> {
@@ -281,21 +301,7 @@ fn holm_dedup(root: &Path, dups: &[(String, String, String)], out: &mut Out) -> 
             !(dup(r.get("a").unwrap_or("")) || dup(r.get("b").unwrap_or("")))
         })?;
         for (r, h, n) in again {
-            let mut fields = vec![exp.to_string()];
-            for k in [
-                "group",
-                "metric",
-                "test",
-                "a",
-                "b",
-                "p",
-                "holm_p",
-                "family_size",
-            ] {
-                fields.push(r.get(k)?.to_string());
-            }
-            fields.extend([format!("{h:.3e}"), n.to_string()]);
-            t.row(fields)?;
+            t.row(refamily_row(exp, &r, h, n)?)?;
         }
     }
     out.write("holm-dedup.csv", t)
@@ -395,21 +401,7 @@ fn size_sweep(root: &Path, out: &mut Out) -> Result<()> {
                 .map(|t| t == "log-rank" || t == "welch")
                 .unwrap_or(false)
     })? {
-        let mut fields = vec![src(&r).to_string()];
-        for k in [
-            "group",
-            "metric",
-            "test",
-            "a",
-            "b",
-            "p",
-            "holm_p",
-            "family_size",
-        ] {
-            fields.push(r.get(k)?.to_string());
-        }
-        fields.extend([format!("{h:.3e}"), n.to_string()]);
-        t.row(fields)?;
+        t.row(refamily_row(src(&r), &r, h, n)?)?;
     }
     out.write("size-sweep-family.csv", t)
 }
