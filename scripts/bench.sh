@@ -115,20 +115,22 @@ bench_transport() {
 # (pooled GAPS, T = 50, --seed 1, one core) with each build in turn, pair by pair (the
 # ratio of a pair is taken while the machine's speed is the same), at 6, 20 and 70 agents
 # (or the sizes in SIZES, e.g. SIZES="70 300 1000": from 300 on at the default placement,
-# as bench_scale runs them); episodes/s from the run's own clock (timings.csv); the two
+# as bench_scale runs them); episodes/s from the run's own clock (timings.csv), and each
+# run's wall time from its launch to its exit (start-up, episodes and stop); the two
 # curves must be equal.
 bench_against() {
-    local other=$1 pairs=5 n p d e this that
+    local other=$1 pairs=5 n p d e this that t0
     [ "$QUICK" = 1 ] && pairs=2
     [ -x "$other/coordinator" ] || { echo "bench.sh against: no coordinator in $other" >&2; exit 2; }
     declare -A EP=([6]=600 [20]=150 [70]=30 [300]=10 [1000]=10)
     [ "$QUICK" = 1 ] && EP=([6]=200 [20]=40 [70]=10 [300]=4 [1000]=4)
     echo
     echo "== this build ($B) against $other: the same swarm (one core below 300 agents), in turn (episodes/s; medians of $pairs pairs)"
-    printf '%7s %9s %12s %12s %12s %6s
-' agents episodes "this ep/s" "other ep/s" "this/other" load
+    printf '%7s %9s %12s %12s %12s %10s %10s %11s %6s\n' agents episodes "this ep/s" "other ep/s" "this/other" \
+        "this s" "other s" "this/other" load
     for n in ${SIZES:-6 20 70}; do
-        local ratios="" mine="" theirs="" l place=one-core
+        local ratios="" mine="" theirs="" walls="" l place=one-core
+        local -A W=()
         [ "$n" -ge 300 ] && place=default
         [ -n "${EP[$n]:-}" ] || EP[$n]=10
         l=$(load)
@@ -136,11 +138,13 @@ bench_against() {
             for e in "$B" "$other"; do
                 d=$OUT/against$n-$([ "$e" = "$B" ] && echo this || echo other)
                 rm -rf "$d"
+                t0=$(date +%s%N)
                 if [ "$place" = one-core ]; then
                     "$e/coordinator" swarm --modules "$n" --episodes "${EP[$n]}" --seed 1 --placement one-core --out "$d" >"$d.log" 2>&1
                 else
                     "$e/coordinator" swarm --modules "$n" --episodes "${EP[$n]}" --seed 1 --out "$d" >"$d.log" 2>&1
                 fi
+                W[$e]=$(awk -v t="$(( $(date +%s%N) - t0 ))" 'BEGIN{printf "%.2f", t/1e9}')
             done
             cmp -s "$OUT/against$n-this/curve.csv" "$OUT/against$n-other/curve.csv" ||
                 echo "  !! the two builds' curves differ at $n agents"
@@ -149,13 +153,17 @@ bench_against() {
             mine+="$this "
             theirs+="$that "
             ratios+="$(awk -v a="$this" -v b="$that" 'BEGIN{print a/b}') "
+            walls+="${W[$B]}/${W[$other]} "
         done
-        echo "  $n agents, each pair's this/other: $ratios" >>"$OUT/against.txt"
-        printf '%7d %9d %12.1f %12.1f %12.2f %6s
-' "$n" "${EP[$n]}" \
+        echo "  $n agents, each pair's this/other: $ratios; wall s (this/other): $walls" >>"$OUT/against.txt"
+        printf '%7d %9d %12.1f %12.1f %12.2f %10.2f %10.2f %11.2f %6s\n' "$n" "${EP[$n]}" \
             "$(echo "$mine" | tr ' ' '\n' | grep . | median)" "$(echo "$theirs" | tr ' ' '\n' | grep . | median)" \
-            "$(echo "$ratios" | tr ' ' '\n' | grep . | median)" "$l"
+            "$(echo "$ratios" | tr ' ' '\n' | grep . | median)" \
+            "$(echo "$walls" | tr ' ' '\n' | grep . | cut -d/ -f1 | median)" \
+            "$(echo "$walls" | tr ' ' '\n' | grep . | cut -d/ -f2 | median)" \
+            "$(echo "$walls" | tr ' ' '\n' | grep . | awk -F/ '{print $1/$2}' | median)" "$l"
     done
+    echo "  (ep/s: the run's own clock, episodes only; s: each run's wall time, launch to exit)"
     echo "  (every pair's ratio: $OUT/against.txt)"
 }
 

@@ -132,14 +132,25 @@ impl CpuSet {
     /// Moves every thread of this process onto these cores (threads started later
     /// inherit the mask of the thread that starts them).
     pub fn pin_this_process(&self) -> std::io::Result<()> {
+        self.pin_tasks("/proc/self/task")
+    }
+
+    /// Moves every thread of process `pid` onto these cores (it must be ours to move: a
+    /// child of the same user). A thread it starts meanwhile inherits the mask of the
+    /// thread that starts it.
+    pub fn pin_process(&self, pid: u32) -> std::io::Result<()> {
+        self.pin_tasks(&format!("/proc/{pid}/task"))
+    }
+
+    /// Applies the set to every task listed in `dir` (a `/proc/.../task`).
+    fn pin_tasks(&self, dir: &str) -> std::io::Result<()> {
         let a = self.affinity();
-        let tasks = std::fs::read_dir("/proc/self/task")?;
-        for t in tasks {
+        for t in std::fs::read_dir(dir)? {
             let tid: u32 = t?
                 .file_name()
                 .to_str()
                 .and_then(|s| s.parse().ok())
-                .ok_or_else(|| std::io::Error::other("odd entry in /proc/self/task"))?;
+                .ok_or_else(|| std::io::Error::other(format!("odd entry in {dir}")))?;
             a.apply(tid)?;
         }
         Ok(())
@@ -253,6 +264,31 @@ mod tests {
         assert_eq!(s.outside(&CpuSet::parse("1-3").expect("set")), vec![0, 4]);
         assert_eq!(s.last(), 4);
         assert!(s.contains(4) && !s.contains(2));
+    }
+
+    /// A child process pinned from outside runs on that core, every thread of it; a
+    /// process that is not there is an error.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_child_process_moves_to_the_cores_it_is_pinned_to() {
+        let core = CpuSet::one(CpuSet::of_this_thread().expect("affinity").last());
+        let mut child = std::process::Command::new("sleep")
+            .arg("10")
+            .spawn()
+            .expect("sleep");
+        let pinned = core.pin_process(child.id());
+        let status = std::fs::read_to_string(format!("/proc/{}/status", child.id()));
+        let _ = child.kill();
+        let _ = child.wait();
+        pinned.expect("pinned");
+        let status = status.expect("the child's status");
+        let line = status
+            .lines()
+            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+            .expect("Cpus_allowed_list");
+        assert_eq!(line.trim(), core.to_string());
+        // Above the kernel's largest pid (4194304).
+        assert!(core.pin_process(1 << 23).is_err());
     }
 
     /// A thread pinned to one of its cores reports that core, as /proc does.

@@ -1,7 +1,9 @@
 //! Where the swarm's processes run (`coordinator swarm --placement`): the cores each
 //! world-server and agent process was allowed, read from `/proc/PID/status`
 //! (`Cpus_allowed_list`) while the run goes on, IGAPS's later agents and restarted
-//! agents included.
+//! agents included. A placement holds once the start-up is over (every process
+//! registered): until then the processes may run on the coordinator's cores, and those
+//! started later start on the placement's.
 
 use crate::swarm::assert_nothing_left;
 use integration_tests::{bin, unique, Scratch};
@@ -15,7 +17,9 @@ use std::time::{Duration, Instant};
 struct Seen {
     /// Its name (`comm`) when last seen.
     comm: String,
-    /// Every `Cpus_allowed_list` it was seen with.
+    /// The module it runs (`--module`), for an agent.
+    module: Option<u32>,
+    /// Every `Cpus_allowed_list` it was seen with, in the order first seen.
     lists: Vec<String>,
 }
 
@@ -44,12 +48,13 @@ fn watch(tag: &str, args: &[&str]) -> (String, BTreeMap<u32, Seen>) {
             t0.elapsed() < Duration::from_secs(120),
             "the run took too long"
         );
-        for (pid, comm, list) in processes_of(&run_id) {
+        for (pid, comm, module, list) in processes_of(&run_id) {
             if pid == me {
                 continue;
             }
             let e = seen.entry(pid).or_default();
             e.comm = comm;
+            e.module = module;
             if !e.lists.contains(&list) {
                 e.lists.push(list);
             }
@@ -64,8 +69,9 @@ fn watch(tag: &str, args: &[&str]) -> (String, BTreeMap<u32, Seen>) {
     (err, seen)
 }
 
-/// (pid, comm, Cpus_allowed_list) of the live processes whose command line names `run_id`.
-fn processes_of(run_id: &str) -> Vec<(u32, String, String)> {
+/// (pid, comm, `--module`, Cpus_allowed_list) of the live processes whose command line
+/// names `run_id`.
+fn processes_of(run_id: &str) -> Vec<(u32, String, Option<u32>, String)> {
     let mut out = Vec::new();
     let Ok(dir) = std::fs::read_dir("/proc") else {
         return out;
@@ -77,9 +83,15 @@ fn processes_of(run_id: &str) -> Vec<(u32, String, String)> {
         let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
             continue;
         };
-        if !String::from_utf8_lossy(&cmd).contains(run_id) {
+        let cmd = String::from_utf8_lossy(&cmd);
+        if !cmd.contains(run_id) {
             continue;
         }
+        let args: Vec<&str> = cmd.split('\0').collect();
+        let module = args
+            .windows(2)
+            .find(|w| w[0] == "--module")
+            .and_then(|w| w[1].parse().ok());
         let Ok(status) = std::fs::read_to_string(format!("/proc/{pid}/status")) else {
             continue;
         };
@@ -90,7 +102,7 @@ fn processes_of(run_id: &str) -> Vec<(u32, String, String)> {
                 .map(|v| v.trim().to_string())
         };
         if let (Some(comm), Some(list)) = (field("Name:"), field("Cpus_allowed_list:")) {
-            out.push((pid, comm, list));
+            out.push((pid, comm, module, list));
         }
     }
     out
@@ -101,14 +113,33 @@ fn named<'a>(seen: &'a BTreeMap<u32, Seen>, comm: &str) -> Vec<(&'a u32, &'a See
     seen.iter().filter(|(_, s)| s.comm == comm).collect()
 }
 
-/// Every world-server and agent process seen was only ever seen allowed `want`.
-fn all_on(seen: &BTreeMap<u32, Seen>, want: &CpuSet) {
-    let want = want.to_string();
+/// Every world-server and agent process seen was seen allowed `want` last, and before
+/// that at most the test's own cores (its start-up, before the placement held); the
+/// `agent` processes of the modules `later` (started after the start-up) were only ever
+/// seen allowed `want`.
+fn all_on(seen: &BTreeMap<u32, Seen>, want: &CpuSet, later: &[u32]) {
+    let (want, mine) = (want.to_string(), allowed().to_string());
+    let mut late = 0;
     for (pid, s) in seen {
         if s.comm == "world-server" || s.comm == "agent" || s.comm == "fault-agent" {
-            assert_eq!(s.lists, vec![want.clone()], "pid {pid} ({})", s.comm);
+            let started_later = s.comm == "agent" && s.module.is_some_and(|m| later.contains(&m));
+            late += usize::from(started_later);
+            let ok = if started_later {
+                s.lists == [want.clone()]
+            } else {
+                s.lists == [want.clone()] || s.lists == [mine.clone(), want.clone()]
+            };
+            assert!(
+                ok,
+                "pid {pid} ({}, module {:?}): {:?}",
+                s.comm, s.module, s.lists
+            );
         }
     }
+    assert!(
+        late >= later.len(),
+        "the later agents were not seen: {seen:#?}"
+    );
 }
 
 fn allowed() -> CpuSet {
@@ -146,7 +177,9 @@ fn a_synchronous_swarm_runs_on_one_core_restarted_agents_too() {
     assert!(err.contains("placement one-core (synchronous run"), "{err}");
     let world = named(&seen, "world-server");
     assert_eq!(world.len(), 1, "{seen:#?}");
-    let core = CpuSet::parse(&world[0].1.lists[0]).expect("a core list");
+    // Its last list: it started on the test's cores, and moved once all had registered.
+    let last = world[0].1.lists.last().expect("a list");
+    let core = CpuSet::parse(last).expect("a core list");
     assert_eq!(core.len(), 1, "one core: {core}");
     assert!(
         allowed().contains(core.last()),
@@ -164,7 +197,8 @@ fn a_synchronous_swarm_runs_on_one_core_restarted_agents_too() {
         "the restarted agent was not seen: {seen:#?}\n{err}"
     );
     assert!(err.contains("restart"), "{err}");
-    all_on(&seen, &core);
+    // The agent that took module 1 over started after the start-up: on the core at once.
+    all_on(&seen, &core, &[1]);
 }
 
 #[test]
@@ -182,7 +216,7 @@ fn igaps_later_agents_run_on_the_cores_asked_for() {
     assert_eq!(named(&seen, "world-server").len(), 1, "{seen:#?}");
     // Stages of 2, 4 and 6 modules: 6 agent processes, 4 of them started between stages.
     assert!(named(&seen, "agent").len() >= 6, "{seen:#?}");
-    all_on(&seen, &core);
+    all_on(&seen, &core, &[2, 3, 4, 5]);
 }
 
 #[test]
@@ -194,7 +228,7 @@ fn an_asynchronous_swarm_spreads_and_a_core_not_allowed_is_refused() {
     );
     assert!(err.contains("placement spread (asynchronous run"), "{err}");
     assert_eq!(named(&seen, "agent").len(), 4, "{seen:#?}");
-    all_on(&seen, &mine);
+    all_on(&seen, &mine, &[]);
 
     let s = Scratch::new("place-bad");
     let out = s.join("out").display().to_string();

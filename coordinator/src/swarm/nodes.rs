@@ -58,6 +58,14 @@ pub trait Nodes {
     fn interrupt_requested(&self) -> bool {
         false
     }
+    /// The start-up is over: the nodes `started` (the world-server and the agents, all
+    /// registered) move to the run's cores, and the nodes started from now on (IGAPS's
+    /// later agents, restarted ones) start there. Until then a placement waits, so that
+    /// the processes of a large swarm start on every core the coordinator may use (a
+    /// thousand agents started on one core took 1.8 times as long, BENCHMARKS.md).
+    fn place(&mut self, _started: &[Peer]) -> Result<()> {
+        Ok(())
+    }
     /// Waits up to `grace` for every node to end on its own, then stops the rest.
     fn finish(self, grace: Duration)
     where
@@ -79,8 +87,8 @@ pub struct Launch {
     /// module, which is then the tests' faulty peer `fault-agent --fault SPEC` instead
     /// of `agent` (a restarted agent behaves).
     pub faults: Vec<(u32, String)>,
-    /// The cores every node may run on (`None`: wherever the coordinator may); see
-    /// [`super::placement`].
+    /// The cores every node runs on once the start-up is over ([`Nodes::place`]; `None`:
+    /// wherever the coordinator may); see [`super::placement`].
     pub cores: Option<CpuSet>,
 }
 
@@ -106,6 +114,9 @@ pub struct ProcessNodes {
     started: Vec<u32>,
     /// The label of each node's current log.
     labels: std::collections::HashMap<Peer, String>,
+    /// Whether the start-up is over ([`Nodes::place`]): nodes then start on the run's
+    /// cores.
+    placed: bool,
 }
 
 /// The test peer that misbehaves as asked (built with the workspace, from `tests/`).
@@ -126,6 +137,7 @@ impl ProcessNodes {
             launch,
             started: Vec::new(),
             labels: std::collections::HashMap::new(),
+            placed: false,
         })
     }
 
@@ -159,9 +171,8 @@ impl Nodes for ProcessNodes {
             ),
         };
         let log = self.log_path(who, label);
-        let pid = self
-            .sup
-            .spawn(who, &program, &args, &log, self.launch.cores.as_ref())?;
+        let cores = self.launch.cores.as_ref().filter(|_| self.placed);
+        let pid = self.sup.spawn(who, &program, &args, &log, cores)?;
         self.labels.insert(who, label.to_string());
         Ok(u64::from(pid))
     }
@@ -209,6 +220,31 @@ impl Nodes for ProcessNodes {
 
     fn interrupt_requested(&self) -> bool {
         self.sup.interrupt_requested()
+    }
+
+    fn place(&mut self, started: &[Peer]) -> Result<()> {
+        self.placed = true;
+        let Some(cores) = &self.launch.cores else {
+            return Ok(());
+        };
+        // The coordinator's own threads (the supervisor's too) join the nodes: its
+        // messages of each episode then wake no other core either.
+        cores
+            .pin_this_process()
+            .with_context(|| format!("moving the coordinator onto cores {cores}"))?;
+        let mut moved = 0;
+        for &who in started {
+            let Some(pid) = self.sup.pid(who) else {
+                continue;
+            };
+            // A node gone meanwhile is no failure here: its exit is the driver's news.
+            match cores.pin_process(pid) {
+                Ok(()) => moved += 1,
+                Err(e) => tracing::debug!(%who, pid, error = %e, "not moved onto the run's cores"),
+            }
+        }
+        tracing::debug!(moved, %cores, "the started nodes moved onto the run's cores");
+        Ok(())
     }
 
     fn finish(self, grace: Duration) {

@@ -14,9 +14,14 @@
 //! | `spread` | every core this process may use (the kernel places them) |
 //! | `LIST` (`0`, `2-3`, `0,2`) | those cores, which this process must be allowed |
 //!
-//! The children's mask is set between fork and exec ([`shared::cpus::Affinity::apply`]),
-//! so it holds from their first instruction; a fixed placement moves the coordinator's
-//! own threads there too (its per-episode messages then stay on that core).
+//! A placement holds once the start-up is over: the world-server and the agents start on
+//! every core the coordinator may use, and when all have registered they move, the
+//! coordinator's own threads too, to the placement's cores
+//! ([`super::nodes::Nodes::place`]; its per-episode messages then stay on that core). A
+//! thousand agents started on one core took 1.8 times as long (BENCHMARKS.md). Nodes
+//! started after that (IGAPS's later agents, restarted ones) inherit the coordinator's
+//! mask, or, if it runs elsewhere, have it set between fork and exec
+//! ([`shared::cpus::Affinity::apply`]): on the placement from their first instruction.
 //!
 //! The catch of one core: the kernel can no longer move the swarm away from other work
 //! on that core. On a loaded machine `spread` (or a `LIST` away from the load) may be

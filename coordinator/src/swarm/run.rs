@@ -148,17 +148,11 @@ pub(super) fn run_swarm_ipc(cfg: &RunConfig, dir: &RunDir, opts: &SwarmOptions) 
         "--rounds".into(),
         opts.rounds.to_string(),
     ];
-    if placed.restricts() {
-        // The coordinator's own threads (and the supervisor's, started below) join the
-        // nodes: its messages of each episode then wake no other core either.
-        placed
-            .cores
-            .pin_this_process()
-            .with_context(|| format!("moving the coordinator onto cores {}", placed.cores))?;
-    }
+    // The placement holds once the start-up is over (`Nodes::place`, the coordinator
+    // too): until then every process may use the coordinator's cores.
     let launch = Launch {
         faults: opts.misbehave.clone(),
-        cores: Some(placed.cores.clone()),
+        cores: placed.restricts().then(|| placed.cores.clone()),
         ..Launch::here(&dir.path("logs"), common, world)?
     };
     let result = ProcessNodes::new(launch).and_then(|nodes| drive(&prep, cfg, dir, opts, t, nodes));
@@ -307,6 +301,10 @@ pub(super) fn bring_up<T: Transport, N: Nodes>(
         d.nodes.start(Peer::Agent(i), label)?;
     }
     d.register(true, &first, d.opts.start_timeout)?;
+    let started: Vec<Peer> = std::iter::once(Peer::World)
+        .chain(first.iter().map(|&i| Peer::Agent(i)))
+        .collect();
+    d.nodes.place(&started)?;
     if let Some(plan) = plan {
         let prev = match ck {
             Some(ck) if boundary => Some(ck.policies.clone()),

@@ -129,9 +129,10 @@ impl Supervisor {
         // super::orphans).
         cmd.env(shared::guard::SUPERVISOR_ENV, parent.to_string());
         // The cores: inherited when the coordinator runs on them already (it pins itself
-        // to a placement that restricts); only otherwise a hook between fork and exec sets
-        // them, and the spawn is a fork (see shared::guard::die_with_supervisor: without a
-        // hook the standard library spawns with posix_spawn, copying nothing).
+        // to a placement that restricts, at the start-up's end: `Nodes::place`); only
+        // otherwise a hook between fork and exec sets them, and the spawn is a fork (see
+        // shared::guard::die_with_supervisor: without a hook the standard library spawns
+        // with posix_spawn, copying nothing).
         let inherited = cores.is_none_or(|c| CpuSet::of_this_thread().is_ok_and(|mine| &mine == c));
         if !inherited {
             // Built before the fork: applying it allocates nothing.
