@@ -1,9 +1,9 @@
 //! Where the swarm's processes run (`coordinator swarm --placement`): the cores each
 //! world-server and agent process was allowed, read from `/proc/PID/status`
 //! (`Cpus_allowed_list`) while the run goes on, IGAPS's later agents and restarted
-//! agents included. A placement holds once the start-up is over (every process
-//! registered): until then the processes may run on the coordinator's cores, and those
-//! started later start on the placement's.
+//! agents included. A placement holds from the start-up's end (every process registered)
+//! to the run's: before and after it the processes may run on the coordinator's cores,
+//! and those started meanwhile start on the placement's.
 
 use crate::swarm::assert_nothing_left;
 use integration_tests::{bin, unique, Scratch};
@@ -113,10 +113,21 @@ fn named<'a>(seen: &'a BTreeMap<u32, Seen>, comm: &str) -> Vec<(&'a u32, &'a See
     seen.iter().filter(|(_, s)| s.comm == comm).collect()
 }
 
-/// Every world-server and agent process seen was seen allowed `want` last, and before
-/// that at most the test's own cores (its start-up, before the placement held); the
-/// `agent` processes of the modules `later` (started after the start-up) were only ever
-/// seen allowed `want`.
+/// The lists a process was seen with while the run went on: without the test's own
+/// cores at the end (the run's end gives every process the coordinator's cores back).
+fn held(s: &Seen) -> Vec<String> {
+    let mine = allowed().to_string();
+    let mut l = s.lists.clone();
+    if l.len() > 1 && l.last() == Some(&mine) {
+        l.pop();
+    }
+    l
+}
+
+/// Every world-server and agent process seen was seen allowed `want` while the run went
+/// on ([`held`]), and before that at most the test's own cores (its start-up, before the
+/// placement held); the `agent` processes of the modules `later` (started after the
+/// start-up) were only ever seen allowed `want` then.
 fn all_on(seen: &BTreeMap<u32, Seen>, want: &CpuSet, later: &[u32]) {
     let (want, mine) = (want.to_string(), allowed().to_string());
     let mut late = 0;
@@ -124,10 +135,11 @@ fn all_on(seen: &BTreeMap<u32, Seen>, want: &CpuSet, later: &[u32]) {
         if s.comm == "world-server" || s.comm == "agent" || s.comm == "fault-agent" {
             let started_later = s.comm == "agent" && s.module.is_some_and(|m| later.contains(&m));
             late += usize::from(started_later);
+            let lists = held(s);
             let ok = if started_later {
-                s.lists == [want.clone()]
+                lists == [want.clone()]
             } else {
-                s.lists == [want.clone()] || s.lists == [mine.clone(), want.clone()]
+                lists == [want.clone()] || lists == [mine.clone(), want.clone()]
             };
             assert!(
                 ok,
@@ -177,9 +189,9 @@ fn a_synchronous_swarm_runs_on_one_core_restarted_agents_too() {
     assert!(err.contains("placement one-core (synchronous run"), "{err}");
     let world = named(&seen, "world-server");
     assert_eq!(world.len(), 1, "{seen:#?}");
-    // Its last list: it started on the test's cores, and moved once all had registered.
-    let last = world[0].1.lists.last().expect("a list");
-    let core = CpuSet::parse(last).expect("a core list");
+    // It started on the test's cores, and moved once all had registered.
+    let held = held(world[0].1);
+    let core = CpuSet::parse(held.last().expect("a list")).expect("a core list");
     assert_eq!(core.len(), 1, "one core: {core}");
     assert!(
         allowed().contains(core.last()),

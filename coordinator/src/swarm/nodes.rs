@@ -66,6 +66,11 @@ pub trait Nodes {
     fn place(&mut self, _started: &[Peer]) -> Result<()> {
         Ok(())
     }
+    /// The run is over: the nodes `living` (and the coordinator) may use every core the
+    /// coordinator was started with again, so that a large swarm ends on all of them.
+    /// Ending (unmapping their shared memory) takes a thousand agents about 2 s of CPU;
+    /// on one core it also starved the coordinator's own sends of `Shutdown`.
+    fn release(&mut self, _living: &[Peer]) {}
     /// Waits up to `grace` for every node to end on its own, then stops the rest.
     fn finish(self, grace: Duration)
     where
@@ -117,6 +122,29 @@ pub struct ProcessNodes {
     /// Whether the start-up is over ([`Nodes::place`]): nodes then start on the run's
     /// cores.
     placed: bool,
+    /// The cores the coordinator was started with (the start-up's and the end's,
+    /// [`Nodes::release`]).
+    allowed: Option<CpuSet>,
+}
+
+impl ProcessNodes {
+    /// Moves the processes of `who` onto `cores`; how many moved. A node gone meanwhile
+    /// is no failure here: its exit is the driver's news.
+    fn move_nodes(&self, who: &[Peer], cores: &CpuSet) -> usize {
+        let mut moved = 0;
+        for &w in who {
+            let Some(pid) = self.sup.pid(w) else {
+                continue;
+            };
+            match cores.pin_process(pid) {
+                Ok(()) => moved += 1,
+                Err(e) => {
+                    tracing::debug!(who = %w, pid, error = %e, "not moved onto cores {cores}")
+                }
+            }
+        }
+        moved
+    }
 }
 
 /// The test peer that misbehaves as asked (built with the workspace, from `tests/`).
@@ -138,6 +166,7 @@ impl ProcessNodes {
             started: Vec::new(),
             labels: std::collections::HashMap::new(),
             placed: false,
+            allowed: CpuSet::of_this_thread().ok(),
         })
     }
 
@@ -232,19 +261,21 @@ impl Nodes for ProcessNodes {
         cores
             .pin_this_process()
             .with_context(|| format!("moving the coordinator onto cores {cores}"))?;
-        let mut moved = 0;
-        for &who in started {
-            let Some(pid) = self.sup.pid(who) else {
-                continue;
-            };
-            // A node gone meanwhile is no failure here: its exit is the driver's news.
-            match cores.pin_process(pid) {
-                Ok(()) => moved += 1,
-                Err(e) => tracing::debug!(%who, pid, error = %e, "not moved onto the run's cores"),
-            }
-        }
+        let moved = self.move_nodes(started, cores);
         tracing::debug!(moved, %cores, "the started nodes moved onto the run's cores");
         Ok(())
+    }
+
+    fn release(&mut self, living: &[Peer]) {
+        let (Some(allowed), Some(_), true) = (&self.allowed, &self.launch.cores, self.placed)
+        else {
+            return;
+        };
+        if let Err(e) = allowed.pin_this_process() {
+            tracing::debug!(error = %e, "the coordinator stays on the run's cores");
+        }
+        let moved = self.move_nodes(living, allowed);
+        tracing::debug!(moved, %allowed, "the nodes may use every core again, to end");
     }
 
     fn finish(self, grace: Duration) {

@@ -22,6 +22,9 @@
 //! started after that (IGAPS's later agents, restarted ones) inherit the coordinator's
 //! mask, or, if it runs elsewhere, have it set between fork and exec
 //! ([`shared::cpus::Affinity::apply`]): on the placement from their first instruction.
+//! When the run is over, every process may use the coordinator's cores again
+//! ([`super::nodes::Nodes::release`]): a thousand agents ending on one core (unmapping
+//! their shared memory) kept it busy for seconds and starved the coordinator's sends.
 //!
 //! The catch of one core: the kernel can no longer move the swarm away from other work
 //! on that core. On a loaded machine `spread` (or a `LIST` away from the load) may be

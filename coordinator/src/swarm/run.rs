@@ -189,6 +189,10 @@ fn drive<T: Transport, N: Nodes>(
 ) -> Result<Summary> {
     let mut d = Driver::new(t, nodes, cfg, prep.agents, opts);
     let result = start_and_run(&mut d, prep, dir, opts);
+    let living: Vec<Peer> = std::iter::once(Peer::World)
+        .chain(d.living().map(Peer::Agent))
+        .collect();
+    d.nodes.release(&living);
     // Asked to stop: nobody is told (a thousand messages to processes about to be killed).
     if !d.interrupted {
         d.shutdown_all();
