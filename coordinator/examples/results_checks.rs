@@ -444,41 +444,58 @@ fn agreement_tost(root: &Path, out: &mut Out) -> Result<()> {
         }
         let lp = col("pooled-6", "level_episodes", &f64::ln)?;
         let la = col(c, "level_episodes", &f64::ln)?;
-        let m = 1.25f64.ln();
-        let (d, lo, hi, p) = tost(&lp, &la, m);
         let comparison = format!("{c} vs pooled-6");
-        t.row([
-            comparison.clone(),
-            "time_to_level".into(),
-            "log episodes".into(),
-            "+-ln 1.25".into(),
-            format!("{:.4}", mean(&lp)),
-            format!("{:.4}", mean(&la)),
-            format!("{d:.4}"),
-            format!("{lo:.4}"),
-            format!("{hi:.4}"),
-            format!("{p:.3e}"),
-            (p < 0.05).to_string(),
-        ])?;
+        t.row(tost_row(
+            &comparison,
+            "time_to_level",
+            "log episodes",
+            "+-ln 1.25",
+            &lp,
+            &la,
+            1.25f64.ln(),
+        ))?;
         let fp = col("pooled-6", "final_level", &|x| x)?;
         let fa = col(c, "final_level", &|x| x)?;
         let margin = 0.1 * mean(&fp);
-        let (d, lo, hi, p) = tost(&fp, &fa, margin);
-        t.row([
-            comparison,
-            "final_reward".into(),
-            "cells".into(),
-            format!("+-{margin:.3} (10 % of pooled)"),
-            format!("{:.4}", mean(&fp)),
-            format!("{:.4}", mean(&fa)),
-            format!("{d:.4}"),
-            format!("{lo:.4}"),
-            format!("{hi:.4}"),
-            format!("{p:.3e}"),
-            (p < 0.05).to_string(),
-        ])?;
+        let label = format!("+-{margin:.3} (10 % of pooled)");
+        t.row(tost_row(
+            &comparison,
+            "final_reward",
+            "cells",
+            &label,
+            &fp,
+            &fa,
+            margin,
+        ))?;
     }
     out.write("agreement-tost.csv", t)
+}
+
+/// A row of agreement-tost.csv: the TOST of `b` against `a` (pooled) for `metric` in
+/// `unit`, with the margin +-`margin` (written `margin_label`).
+fn tost_row(
+    comparison: &str,
+    metric: &str,
+    unit: &str,
+    margin_label: &str,
+    a: &[f64],
+    b: &[f64],
+    margin: f64,
+) -> Vec<String> {
+    let (d, lo, hi, p) = tost(a, b, margin);
+    vec![
+        comparison.to_string(),
+        metric.into(),
+        unit.into(),
+        margin_label.into(),
+        format!("{:.4}", mean(a)),
+        format!("{:.4}", mean(b)),
+        format!("{d:.4}"),
+        format!("{lo:.4}"),
+        format!("{hi:.4}"),
+        format!("{p:.3e}"),
+        (p < 0.05).to_string(),
+    ]
 }
 
 /// Welch's t test of two samples: (difference a - b, its standard error, p two-sided).

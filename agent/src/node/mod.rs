@@ -8,8 +8,8 @@
 //! agent draws one uniform per round to come, in round order (the engine's draws), and
 //! answers with a `Plan` of its actions under that view or a `Table` of its plans for
 //! every view it knows; it counts each round's final choice at the episode's end (with
-//! tables, under the views the world reports in `Played`). With `--rounds turns` every look has a
-//! horizon of one round and no table: one draw and one action per turn.
+//! tables, under the views the world reports in `Played`). With `--rounds turns` every
+//! look has a horizon of one round and no table: one draw and one action per turn.
 //!
 //! The `agent` binary opens the iceoryx2 transport and hands it to [`Agent::new`]; the
 //! protocol tests hand it an in-memory endpoint on a thread (and the tests' faulty peers
